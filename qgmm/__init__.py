@@ -1,0 +1,30 @@
+"""qgmm: Gaussian mixture models over positions and 3-D orientations (unit quaternions).
+
+Implements the quaternion GMM of Kim, Haschke and Ritter (RAS 87, 2017):
+EM and Gaussian mixture regression in which displacement is the quaternion
+log map, integration the exp map and averaging Markley's eigenvector mean.
+
+    >>> from qgmm import Space, QGMM, load
+    >>> space = Space(position=3, orientation="quaternion")
+
+Conventions: quaternions scalar first ``[w, x, y, z]``; tangent vectors of
+orientations are world-frame rotation vectors in radians. See ``docs/method.md``.
+"""
+
+from . import quaternion
+from .io import load
+from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
+from .regression import Regression
+from .space import Space
+
+__all__ = [
+    "Space",
+    "QGMM",
+    "load",
+    "Regression",
+    "FitProgress",
+    "ConvergenceWarning",
+    "DegenerateComponentWarning",
+    "quaternion",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,720 @@
+"""``QGMM``: Gaussian mixtures over Euclidean variables and unit quaternions, fitted by EM.
+
+Each component ``k`` has a weight ``pi_k``, a mean point ``means_[k]`` (ambient
+columns of the ``Space``: Euclidean means and unit quaternions, scalar first)
+and a covariance in the joint tangent space at that mean (``tangent_dim``
+wide; the quaternion blocks are world-frame rotation vectors in radians). The
+component density is the tangent-space Gaussian ``N(z_k(x); 0, Σ_k)`` with
+``z_k(x)`` from :func:`qgmm.tangent.log_at_means`; it is a density with respect
+to the tangent coordinates and is not renormalised on SO(3), which is harmless
+for components much narrower than a half turn.
+
+EM follows Kim, Haschke and Ritter (2017); see ``docs/method.md``. One
+iteration is two passes over the data in chunks, each summing per-chunk
+sufficient statistics (so memory stays bounded and the same code could run over
+the chunks of a distributed array):
+
+1. E-step at the current parameters: responsibilities (kept, ``(K, N)``), the
+   log-likelihood, ``N_k``, weighted Euclidean sums and the 4x4 Markley scatter
+   of each quaternion variable -> new weights and means.
+2. Tangent vectors about the **new** means -> second moments -> covariances.
+"""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
+
+from . import gaussian
+from . import quaternion as quat
+from .space import Space
+from .tangent import exp_at, log_at_means
+
+__all__ = ["QGMM", "FitProgress", "ConvergenceWarning", "DegenerateComponentWarning"]
+
+Array = NDArray[np.float64]
+DEFAULT_CHUNK_SIZE = 32_768
+INIT_PARAMS = ("kmeans++", "random", "random_from_data")
+#: Largest number of samples k-means++ and Lloyd iterations look at when initialising.
+INIT_MAX_SAMPLES = 100_000
+
+
+class ConvergenceWarning(UserWarning):
+    """EM stopped at ``max_iter`` without meeting ``tol``."""
+
+
+class DegenerateComponentWarning(UserWarning):
+    """A component lost (almost) all its samples and was re-seeded."""
+
+
+@dataclass(frozen=True)
+class FitProgress:
+    """What a ``fit`` callback receives after each EM iteration.
+
+    ``log_likelihood`` is the weighted mean log-likelihood of the data at the
+    parameters of the E-step of this iteration; ``weights`` (K,), ``means``
+    (K, ambient_dim) and ``covariances`` are the parameters after its M-step.
+    ``init`` counts restarts from 0.
+    """
+
+    iteration: int
+    log_likelihood: float
+    weights: Array
+    means: Array
+    covariances: Array
+    init: int = 0
+
+
+class QGMM:
+    """Gaussian mixture over the variables of a ``Space`` (positions, quaternions, ...).
+
+    Parameters
+    ----------
+    space : Space
+        The variables and their column order.
+    n_components : int
+        Number of mixture components ``K``.
+    covariance_type : {"full", "diag"}
+        ``covariances_`` is ``(K, D, D)`` or ``(K, D)`` (variances), ``D = space.tangent_dim``.
+    reg_covar : float
+        Added to the covariance diagonals, in the data's units (m², rad², ...).
+    tol : float
+        EM stops when the mean log-likelihood changes by less than this.
+    max_iter : int
+        Most EM iterations per restart.
+    n_init : int
+        Restarts; the one with the highest final log-likelihood is kept.
+    init_params : {"kmeans++", "random", "random_from_data"}
+        ``"kmeans++"``: k-means++ seeding and Lloyd iterations with the joint
+        distance ``|e - m|²/scale² + Σ_j angle(mu_j, q_j)²`` (Euclidean columns
+        standardised); ``"random"``: random responsibilities (as scikit-learn);
+        ``"random_from_data"``: K distinct random samples as means.
+    weights_init, means_init : optional arrays ``(K,)`` and ``(K, ambient_dim)``
+        starting values (as in scikit-learn).
+    warm_start : bool
+        Start each ``fit`` from the previous solution (``n_init`` is then 1).
+    random_state : int, Generator or None
+        Seed; fitting is deterministic for a fixed seed.
+    chunk_size : int
+        Samples per chunk in each pass; results do not depend on it beyond
+        rounding.
+    karcher_steps : int
+        Gauss-Newton steps from Markley's mean towards the geodesic mean in
+        each M-step (each costs one more pass over the data).
+    verbose : int
+        ``1`` prints a progress line per EM iteration.
+
+    Attributes
+    ----------
+    weights_ (K,), means_ (K, ambient_dim), covariances_ (K, D, D) or (K, D),
+    converged_, n_iter_, lower_bound_ (final mean log-likelihood), history_
+    (mean log-likelihood per iteration of the kept restart).
+    """
+
+    def __init__(
+        self,
+        space: Space,
+        n_components: int = 1,
+        *,
+        covariance_type: str = "full",
+        reg_covar: float = 1e-6,
+        tol: float = 1e-4,
+        max_iter: int = 200,
+        n_init: int = 1,
+        init_params: str = "kmeans++",
+        weights_init: ArrayLike | None = None,
+        means_init: ArrayLike | None = None,
+        warm_start: bool = False,
+        random_state: int | np.random.Generator | None = None,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        karcher_steps: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        self.space = space
+        self.n_components = n_components
+        self.covariance_type = covariance_type
+        self.reg_covar = reg_covar
+        self.tol = tol
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.init_params = init_params
+        self.weights_init = weights_init
+        self.means_init = means_init
+        self.warm_start = warm_start
+        self.random_state = random_state
+        self.chunk_size = chunk_size
+        self.karcher_steps = karcher_steps
+        self.verbose = verbose
+        self._check_params()
+
+    # ------------------------------------------------------------ checking
+    def _check_params(self) -> None:
+        if not isinstance(self.space, Space):
+            raise ValueError(f"space must be a qgmm.Space, got {type(self.space).__name__}")
+        _check_int("n_components", self.n_components, 1)
+        _check_int("max_iter", self.max_iter, 1)
+        _check_int("n_init", self.n_init, 1)
+        _check_int("chunk_size", self.chunk_size, 1)
+        _check_int("karcher_steps", self.karcher_steps, 0)
+        if self.covariance_type not in gaussian.COVARIANCE_TYPES:
+            raise ValueError(
+                f"covariance_type must be one of {gaussian.COVARIANCE_TYPES}, "
+                f"got {self.covariance_type!r}"
+            )
+        if self.init_params not in INIT_PARAMS:
+            raise ValueError(f"init_params must be one of {INIT_PARAMS}, got {self.init_params!r}")
+        if not (np.isfinite(self.reg_covar) and self.reg_covar >= 0):
+            raise ValueError(f"reg_covar must be a non-negative number, got {self.reg_covar!r}")
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol must be a non-negative number, got {self.tol!r}")
+        K = self.n_components
+        if self.weights_init is not None:
+            w = np.asarray(self.weights_init, dtype=float)
+            if w.shape != (K,) or np.any(w < 0) or not np.all(np.isfinite(w)) or w.sum() <= 0:
+                raise ValueError(
+                    f"weights_init must be {K} non-negative finite numbers with a positive sum, "
+                    f"got shape {w.shape}"
+                )
+        if self.means_init is not None:
+            m = np.asarray(self.means_init, dtype=float)
+            if m.shape != (K, self.space.ambient_dim):
+                raise ValueError(
+                    f"means_init must have shape ({K}, {self.space.ambient_dim}), got {m.shape}"
+                )
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "means_"):
+            raise ValueError("this QGMM is not fitted yet: call fit(X) first")
+
+    def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
+        return self.space.validate(X, what=what)
+
+    # ------------------------------------------------------------------ fit
+    def fit(
+        self,
+        X: ArrayLike | Mapping[str, ArrayLike],
+        sample_weight: ArrayLike | None = None,
+        callback: Callable[[FitProgress], bool | None] | None = None,
+        init_labels: ArrayLike | None = None,
+    ) -> QGMM:
+        """Fit the mixture by EM.
+
+        Parameters
+        ----------
+        X : (N, ambient_dim) array or dict ``{name: (N, dim)}``.
+        sample_weight : optional (N,) non-negative weights (a weight of 2 counts
+            a sample twice).
+        callback : called after every EM iteration with a :class:`FitProgress`;
+            returning ``True`` stops the fit there (``converged_`` is then False).
+        init_labels : optional (N,) integer labels in ``0..K-1`` to initialise from
+            (overrides ``init_params``).
+
+        Returns
+        -------
+        self
+        """
+        self._check_params()
+        X = self._validate(X)
+        N, K = X.shape[0], self.n_components
+        if N < K:
+            raise ValueError(f"X has {N} samples, fewer than n_components={K}")
+        weights = _check_sample_weight(sample_weight, N)
+        if init_labels is not None:
+            init_labels = np.asarray(init_labels)
+            if init_labels.shape != (N,) or not np.issubdtype(init_labels.dtype, np.integer) \
+                    or init_labels.min() < 0 or init_labels.max() >= K:
+                raise ValueError(f"init_labels must be {N} integers in 0..{K - 1}")
+        rng = np.random.default_rng(self.random_state)
+        warm = self.warm_start and hasattr(self, "means_")
+        n_init = 1 if warm else self.n_init
+
+        best = None
+        self._stopped = False
+        for init in range(n_init):
+            if warm:
+                params = (self.weights_.copy(), self.means_.copy(), self.covariances_.copy())
+            else:
+                params = self._initialize(X, weights, rng, init_labels)
+            result = self._em(X, weights, params, callback, init, rng)
+            if best is None or result["lower_bound"] > best["lower_bound"]:
+                best = result
+            if self._stopped:
+                break
+
+        self.weights_, self.means_, self.covariances_ = best["params"]
+        self.precisions_cholesky_ = gaussian.precision_cholesky(
+            self.covariances_, self.covariance_type)
+        self.converged_ = best["converged"]
+        self.n_iter_ = best["n_iter"]
+        self.lower_bound_ = best["lower_bound"]
+        self.history_ = best["history"]
+        self._conditioners = {}
+        if not self.converged_ and not self._stopped:
+            warnings.warn(
+                f"EM did not converge in max_iter={self.max_iter} iterations "
+                f"(last change above tol={self.tol}); raise max_iter or tol",
+                ConvergenceWarning, stacklevel=2)
+        return self
+
+    def fit_predict(self, X: ArrayLike | Mapping[str, ArrayLike], **fit_kwargs) -> NDArray:
+        """Fit, then return the most likely component of each sample."""
+        return self.fit(X, **fit_kwargs).predict(X)
+
+    def _em(self, X, weights, params, callback, init, rng) -> dict:
+        history: list[float] = []
+        converged = False
+        previous = -np.inf
+        n_iter = 0
+        for it in range(1, self.max_iter + 1):
+            n_iter = it
+            ll, params = self._em_step(X, weights, params)
+            history.append(ll)
+            if self.verbose:
+                print(f"[qgmm] init {init} iteration {it:4d}  mean log-likelihood {ll: .6f}",
+                      flush=True)
+            if callback is not None:
+                w, m, c = params
+                stop = callback(FitProgress(it, ll, w.copy(), m.copy(), c.copy(), init))
+                if stop is True:
+                    self._stopped = True
+                    break
+            if abs(ll - previous) < self.tol:
+                converged = True
+                break
+            previous = ll
+        # The recorded likelihood is at the parameters before the last M-step
+        # (as scikit-learn); score once more so lower_bound_ matches the result.
+        final = self._mean_log_likelihood(X, weights, params)
+        return {"params": params, "lower_bound": final, "converged": converged,
+                "n_iter": n_iter, "history": history}
+
+    # ------------------------------------------------------- EM internals
+    def _chunks(self, N: int):
+        step = int(self.chunk_size)
+        for start in range(0, N, step):
+            yield slice(start, min(start + step, N))
+
+    def _em_step(self, X: Array, weights: Array, params) -> tuple[float, tuple]:
+        """One E-step + M-step. Returns the mean log-likelihood and the new parameters."""
+        space, K = self.space, self.n_components
+        pi, means, covs = params
+        prec = gaussian.precision_cholesky(covs, self.covariance_type)
+        log_det = gaussian.log_det_precision(prec, self.covariance_type)
+        log_pi = np.log(np.maximum(pi, 1e-300))
+        N = X.shape[0]
+        resp = np.empty((K, N))
+        stats = _MomentStats(space, K)
+        ll_sum = 0.0
+        worst = _WorstSamples(K)
+        for sl in self._chunks(N):
+            Z = log_at_means(space, means, X[sl])
+            log_p = gaussian.log_density(Z, prec, self.covariance_type, log_det) + log_pi[:, None]
+            log_norm = logsumexp(log_p, axis=0)
+            r = np.exp(log_p - log_norm)
+            resp[:, sl] = r
+            w = weights[sl]
+            ll_sum += float(w @ log_norm)
+            stats.add_first(X[sl], r * w)
+            worst.add(log_norm, sl.start)
+        total = float(weights.sum())
+        new_pi, new_means, dead = stats.means(total)
+        for _ in range(self.karcher_steps):
+            new_means = self._karcher_step(X, weights, resp, new_means, dead)
+        new_covs = self._covariances(X, weights, resp, new_means, stats.nk)
+        if dead.any():
+            new_pi, new_means, new_covs = self._reseed(X, dead, worst, new_pi, new_means, new_covs)
+        return ll_sum / total, (new_pi, new_means, new_covs)
+
+    def _covariances(self, X, weights, resp, means, nk) -> Array:
+        space, K, D = self.space, self.n_components, self.space.tangent_dim
+        diag = self.covariance_type == "diag"
+        second = np.zeros((K, D) if diag else (K, D, D))
+        for sl in self._chunks(X.shape[0]):
+            Z = log_at_means(space, means, X[sl])
+            rw = resp[:, sl] * weights[sl]
+            if diag:
+                second += np.einsum("kn,knd,knd->kd", rw, Z, Z)
+            else:
+                second += np.matmul(np.swapaxes(Z * rw[:, :, None], 1, 2), Z)
+        safe_nk = np.maximum(nk, 1e-300)
+        if diag:
+            return second / safe_nk[:, None] + self.reg_covar
+        return second / safe_nk[:, None, None] + self.reg_covar * np.eye(D)
+
+    def _karcher_step(self, X, weights, resp, means, dead) -> Array:
+        space = self.space
+        first = np.zeros((self.n_components, space.tangent_dim))
+        nk = np.zeros(self.n_components)
+        for sl in self._chunks(X.shape[0]):
+            Z = log_at_means(space, means, X[sl])
+            rw = resp[:, sl] * weights[sl]
+            first += np.einsum("kn,knd->kd", rw, Z)
+            nk += rw.sum(axis=1)
+        step = first / np.maximum(nk, 1e-300)[:, None]
+        step[dead] = 0.0
+        for name in space.euclidean_names:  # Euclidean means are exact already
+            step[:, space.tangent_columns(name)] = 0.0
+        return exp_at(space, means, step)
+
+    def _reseed(self, X, dead, worst, pi, means, covs):
+        """Put dead components on the worst-explained samples."""
+        idx = worst.indices()[: int(dead.sum())]
+        alive = ~dead
+        if alive.any():
+            spread = np.average(covs[alive], axis=0, weights=pi[alive])
+        else:
+            spread = covs.mean(axis=0)
+        means, covs, pi = means.copy(), covs.copy(), pi.copy()
+        for k, i in zip(np.flatnonzero(dead), idx, strict=False):
+            means[k] = X[i]
+            covs[k] = spread
+            pi[k] = 1.0 / X.shape[0]
+        pi /= pi.sum()
+        warnings.warn(
+            f"components {np.flatnonzero(dead).tolist()} had (almost) no samples and were "
+            "re-seeded on the worst-explained samples", DegenerateComponentWarning, stacklevel=4)
+        return pi, means, covs
+
+    def _mean_log_likelihood(self, X, weights, params) -> float:
+        pi, means, covs = params
+        prec = gaussian.precision_cholesky(covs, self.covariance_type)
+        total = 0.0
+        for sl in self._chunks(X.shape[0]):
+            total += float(weights[sl] @ self._log_norm(X[sl], pi, means, prec))
+        return total / float(weights.sum())
+
+    def _log_norm(self, X, pi, means, prec) -> Array:
+        return logsumexp(self._log_joint(X, pi, means, prec), axis=0)
+
+    def _log_joint(self, X, pi, means, prec) -> Array:
+        """``(K, n)`` values ``log pi_k + log N(z_k(x); 0, Σ_k)``."""
+        log_det = gaussian.log_det_precision(prec, self.covariance_type)
+        Z = log_at_means(self.space, means, X)
+        with np.errstate(divide="ignore"):
+            log_pi = np.log(pi)
+        return gaussian.log_density(Z, prec, self.covariance_type, log_det) + log_pi[:, None]
+
+    # ------------------------------------------------------ initialisation
+    def _initialize(self, X, weights, rng, init_labels):
+        K, N = self.n_components, X.shape[0]
+        if init_labels is not None:
+            resp = np.zeros((K, N))
+            resp[init_labels, np.arange(N)] = 1.0
+            return self._params_from_resp(X, weights, resp)
+        sub = rng.choice(N, INIT_MAX_SAMPLES, replace=False) if N > INIT_MAX_SAMPLES \
+            else np.arange(N)
+        Xs, ws = X[sub], weights[sub]
+        distance = _JointDistance(self.space, Xs, ws)
+        if self.means_init is not None:
+            means = self.space.canonicalize(self.space.validate(self.means_init, what="means_init"))
+            labels = np.argmin(distance(Xs, means), axis=0)
+        elif self.init_params == "kmeans++":
+            means, labels = _kmeans(self.space, Xs, ws, K, distance, rng)
+        elif self.init_params == "random_from_data":
+            pool = np.flatnonzero(ws > 0)
+            means = Xs[rng.choice(pool, K, replace=pool.size < K)]
+            labels = np.argmin(distance(Xs, means), axis=0)
+        else:  # "random": random responsibilities, as scikit-learn
+            resp = rng.uniform(size=(K, Xs.shape[0]))
+            resp /= resp.sum(axis=0, keepdims=True)
+            return self._finish_init(self._params_from_resp(Xs, ws, resp))
+        resp = np.zeros((K, Xs.shape[0]))
+        resp[labels, np.arange(Xs.shape[0])] = 1.0
+        pi, _, covs = self._params_from_resp(Xs, ws, resp, means=means)
+        return self._finish_init((pi, means, covs))
+
+    def _finish_init(self, params):
+        pi, means, covs = params
+        if self.weights_init is not None:
+            pi = np.asarray(self.weights_init, dtype=float)
+            pi = pi / pi.sum()
+        if self.means_init is not None:
+            means = self.space.canonicalize(self.space.validate(self.means_init, what="means_init"))
+        return pi, means, covs
+
+    def _params_from_resp(self, X, weights, resp, means=None):
+        """M-step from given responsibilities ``(K, N)``; empty components get the data spread."""
+        stats = _MomentStats(self.space, self.n_components)
+        for sl in self._chunks(X.shape[0]):
+            stats.add_first(X[sl], resp[:, sl] * weights[sl])
+        pi, fitted_means, dead = stats.means(float(weights.sum()))
+        means = fitted_means if means is None else means
+        covs = self._covariances(X, weights, resp, means, stats.nk)
+        if dead.any():
+            spread = self._covariances(X, weights, np.ones((1, X.shape[0])), means[:1],
+                                       np.array([weights.sum()]))
+            covs[dead] = spread[0]
+            pi = np.where(dead, 1.0 / X.shape[0], pi)
+            pi /= pi.sum()
+        return pi, means, covs
+
+    # -------------------------------------------------------------- scoring
+    def _log_joint_all(self, X: Array) -> Array:
+        self._check_fitted()
+        out = np.empty((self.n_components, X.shape[0]))
+        for sl in self._chunks(X.shape[0]):
+            out[:, sl] = self._log_joint(X[sl], self.weights_, self.means_,
+                                         self.precisions_cholesky_)
+        return out
+
+    def score_samples(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
+        """Log density of each sample, ``(N,)``, w.r.t. the tangent coordinates
+        (Lebesgue measure on the Euclidean columns and on rotation vectors)."""
+        return logsumexp(self._log_joint_all(self._validate(X)), axis=0)
+
+    def score(self, X: ArrayLike | Mapping[str, ArrayLike],
+              sample_weight: ArrayLike | None = None) -> float:
+        """(Weighted) mean log density of the samples."""
+        values = self.score_samples(X)
+        w = _check_sample_weight(sample_weight, values.shape[0])
+        return float(w @ values / w.sum())
+
+    def predict_proba(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
+        """Posterior probability of each component for each sample, ``(N, K)``."""
+        log_joint = self._log_joint_all(self._validate(X))
+        return np.exp(log_joint - logsumexp(log_joint, axis=0)).T
+
+    def predict(self, X: ArrayLike | Mapping[str, ArrayLike]) -> NDArray[np.intp]:
+        """Most likely component of each sample, ``(N,)``."""
+        return np.argmax(self._log_joint_all(self._validate(X)), axis=0)
+
+    def n_parameters(self) -> int:
+        """Free parameters: K-1 weights, K means (3 per quaternion), K covariances."""
+        K, D = self.n_components, self.space.tangent_dim
+        cov = D if self.covariance_type == "diag" else D * (D + 1) // 2
+        return (K - 1) + K * D + K * cov
+
+    def bic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
+        """Bayesian information criterion ``-2 log L + p log N`` (lower is better)."""
+        values = self.score_samples(X)
+        return float(-2.0 * values.sum() + self.n_parameters() * np.log(values.shape[0]))
+
+    def aic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
+        """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
+        values = self.score_samples(X)
+        return float(-2.0 * values.sum() + 2.0 * self.n_parameters())
+
+    # ------------------------------------------------------------- sampling
+    def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None
+               ) -> tuple[Array, NDArray[np.intp]]:
+        """Draw samples: ``(X (n, ambient_dim), labels (n,))``.
+
+        Each sample is ``exp`` of a tangent vector drawn from ``N(0, Σ_k)`` at
+        the mean of a component drawn with probability ``weights_``.
+        ``random_state`` defaults to the model's.
+        """
+        self._check_fitted()
+        _check_int("n_samples", n_samples, 1)
+        rng = np.random.default_rng(self.random_state if random_state is None else random_state)
+        labels = rng.choice(self.n_components, size=n_samples, p=self.weights_)
+        chol = np.linalg.cholesky(gaussian.as_full(self.covariances_, self.covariance_type))
+        Z = rng.standard_normal((n_samples, self.space.tangent_dim))
+        for k in range(self.n_components):
+            members = labels == k
+            Z[members] = Z[members] @ chol[k].T
+        return exp_at(self.space, self.means_[labels], Z), labels
+
+    # ------------------------------------------------------------ marginals
+    def marginal(self, names: Sequence[str]) -> QGMM:
+        """The mixture of a subset of the variables (exact in each component's chart).
+
+        Returns a fitted ``QGMM`` over ``space.subspace(names)``, e.g.
+        ``model.marginal(["position"]).score_samples(P)`` is the density of
+        positions.
+        """
+        self._check_fitted()
+        if isinstance(names, str):
+            names = [names]
+        sub = self.space.subspace(names)
+        a_idx = self.space.ambient_index(names)
+        t_idx = self.space.tangent_index(names)
+        out = copy.copy(self)
+        out.space = sub
+        out.means_init = None
+        out.means_ = self.means_[:, a_idx].copy()
+        if self.covariance_type == "diag":
+            out.covariances_ = self.covariances_[:, t_idx].copy()
+        else:
+            out.covariances_ = self.covariances_[:, t_idx][:, :, t_idx].copy()
+        out.weights_ = self.weights_.copy()
+        out.precisions_cholesky_ = gaussian.precision_cholesky(out.covariances_,
+                                                               self.covariance_type)
+        out._conditioners = {}
+        return out
+
+    # ----------------------------------------------------------- regression
+    def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str]):
+        """Gaussian mixture regression: the distribution of ``output`` given ``inputs``.
+
+        Parameters
+        ----------
+        inputs : dict ``{name: (M, dim) or (dim,)}`` of observed variables
+            (Euclidean or quaternion). A single unbatched query gives unbatched results.
+        output : a variable name or a list of names, disjoint from the inputs.
+
+        Returns
+        -------
+        :class:`qgmm.regression.Regression` with ``mean (M, a_out)`` (canonical
+        quaternions), ``covariance (M, t_out, t_out)`` in the tangent space at
+        the mean (world-frame rotation vectors for quaternions) and
+        ``responsibilities (M, K)``.
+        """
+        from .regression import regress
+
+        self._check_fitted()
+        return regress(self, inputs, output)
+
+    # ------------------------------------------------------------------ io
+    def save(self, path) -> None:
+        """Write the model to a JSON file that :func:`qgmm.load` reads back exactly."""
+        from .io import save_model  # io builds on this module; import on use
+
+        save_model(self, path)
+
+    def __repr__(self) -> str:
+        fitted = f", fitted, log-likelihood {self.lower_bound_:.4g}" if hasattr(
+            self, "lower_bound_") else ""
+        return f"QGMM({self.space!r}, n_components={self.n_components}{fitted})"
+
+
+# ---------------------------------------------------------------- helpers
+def _check_int(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_sample_weight(sample_weight, N: int) -> Array:
+    if sample_weight is None:
+        return np.ones(N)
+    w = np.asarray(sample_weight, dtype=np.float64)
+    if w.shape != (N,):
+        raise ValueError(f"sample_weight must have shape ({N},), got {w.shape}")
+    bad = np.flatnonzero(~np.isfinite(w) | (w < 0))
+    if bad.size:
+        raise ValueError(f"sample_weight must be finite and non-negative; row {bad[0]} "
+                         f"is {w[bad[0]]}")
+    if w.sum() <= 0:
+        raise ValueError("sample_weight sums to zero")
+    return w
+
+
+class _MomentStats:
+    """First-pass sufficient statistics summed over chunks: ``N_k``, Euclidean
+    sums and Markley scatter matrices."""
+
+    def __init__(self, space: Space, K: int) -> None:
+        self.space = space
+        self.nk = np.zeros(K)
+        self.sums = np.zeros((K, space.ambient_dim))
+        self.scatter = {n: np.zeros((K, 4, 4)) for n in space.quaternion_names}
+
+    def add_first(self, X: Array, rw: Array) -> None:
+        """``rw`` (K, n): responsibilities times sample weights for chunk ``X`` (n, a)."""
+        self.nk += rw.sum(axis=1)
+        for name in self.space.euclidean_names:
+            c = self.space.columns(name)
+            self.sums[:, c] += rw @ X[:, c]
+        for name, scatter in self.scatter.items():
+            q = X[:, self.space.columns(name)]
+            scatter += np.matmul(np.swapaxes(rw[:, :, None] * q[None], 1, 2), q)
+
+    def means(self, total: float) -> tuple[Array, Array, NDArray[np.bool_]]:
+        """Weights, means and the mask of components too empty to estimate."""
+        dead = self.nk < max(1e-8 * total, 10 * np.finfo(float).tiny)
+        pi = self.nk / total
+        means = np.zeros_like(self.sums)
+        safe = np.where(dead, 1.0, self.nk)
+        for name in self.space.euclidean_names:
+            c = self.space.columns(name)
+            means[:, c] = self.sums[:, c] / safe[:, None]
+        for name, scatter in self.scatter.items():
+            means[:, self.space.columns(name)] = quat.markley_from_scatter(scatter)
+        return pi, means, dead
+
+
+class _WorstSamples:
+    """Indices of the K samples with the lowest log-likelihood seen so far."""
+
+    def __init__(self, K: int) -> None:
+        self.K = K
+        self.values = np.empty(0)
+        self.index = np.empty(0, dtype=np.intp)
+
+    def add(self, log_norm: Array, offset: int) -> None:
+        k = min(self.K, log_norm.shape[0])
+        part = np.argpartition(log_norm, k - 1)[:k]
+        values = np.concatenate([self.values, log_norm[part]])
+        index = np.concatenate([self.index, part + offset])
+        keep = np.argsort(values, kind="stable")[: self.K]
+        self.values, self.index = values[keep], index[keep]
+
+    def indices(self) -> NDArray[np.intp]:
+        return self.index
+
+
+class _JointDistance:
+    """Squared joint distance ``|e - m|²/scale² + Σ_j angle(mu_j, q_j)²`` for k-means."""
+
+    def __init__(self, space: Space, X: Array, weights: Array) -> None:
+        self.space = space
+        scale = np.ones(space.ambient_dim)
+        for name in space.euclidean_names:
+            c = space.columns(name)
+            sd = np.sqrt(np.average((X[:, c] - np.average(X[:, c], axis=0, weights=weights)) ** 2,
+                                    axis=0, weights=weights))
+            scale[c] = np.where(sd > 0, sd, 1.0)
+        self.scale = scale
+
+    def __call__(self, X: Array, centers: Array) -> Array:
+        """(K, n) squared distances of samples ``X`` (n, a) to ``centers`` (K, a)."""
+        out = np.zeros((centers.shape[0], X.shape[0]))
+        for name in self.space.euclidean_names:
+            c = self.space.columns(name)
+            diff = (X[None, :, c] - centers[:, None, c]) / self.scale[c]
+            out += np.einsum("knd,knd->kn", diff, diff)
+        for name in self.space.quaternion_names:
+            c = self.space.columns(name)
+            # angle = 2 acos|<mu, q>|, written with atan2 for precision
+            dots = np.abs(centers[:, c] @ X[:, c].T)
+            dots = np.minimum(dots, 1.0)
+            out += (2.0 * np.arctan2(np.sqrt(np.maximum(1.0 - dots**2, 0.0)), dots)) ** 2
+        return out
+
+
+def _kmeans(space: Space, X: Array, weights: Array, K: int, distance: _JointDistance,
+            rng: np.random.Generator, n_lloyd: int = 10) -> tuple[Array, NDArray[np.intp]]:
+    """k-means++ seeding then Lloyd iterations with the joint distance."""
+    N = X.shape[0]
+    p = weights / weights.sum()
+    centers = np.empty((K, X.shape[1]))
+    centers[0] = X[rng.choice(N, p=p)]
+    closest = distance(X, centers[:1])[0]
+    for k in range(1, K):
+        mass = closest * weights
+        total = mass.sum()
+        if total <= 0:  # fewer distinct points than components
+            choice = rng.choice(N, p=p)
+        else:
+            choice = rng.choice(N, p=mass / total)
+        centers[k] = X[choice]
+        closest = np.minimum(closest, distance(X, centers[k:k + 1])[0])
+    labels = np.argmin(distance(X, centers), axis=0)
+    for _ in range(n_lloyd):
+        resp = np.zeros((K, N))
+        resp[labels, np.arange(N)] = weights
+        stats = _MomentStats(space, K)
+        stats.add_first(X, resp)
+        _, new_centers, dead = stats.means(float(weights.sum()))
+        new_centers[dead] = centers[dead]
+        centers = new_centers
+        new_labels = np.argmin(distance(X, centers), axis=0)
+        if np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+    return centers, labels

@@ -1,0 +1,302 @@
+"""``Space``: the named variables of a model and their column layouts.
+
+A sample is a concatenation of variables in the order they were given:
+Euclidean variables (an ``int``: their dimension) and unit-quaternion
+variables (the string ``"quaternion"``: 4 ambient columns ``qw qx qy qz``,
+scalar first, 3 tangent columns holding the world-frame rotation vector).
+
+    >>> space = Space(position=3, orientation="quaternion")
+    >>> space.ambient_dim, space.tangent_dim
+    (7, 6)
+
+Validation of user data lives here, so that every error names the variable,
+the row and what was expected.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import quaternion as quat
+
+__all__ = ["Space", "QUATERNION"]
+
+QUATERNION = "quaternion"
+
+
+@dataclass(frozen=True)
+class _Variable:
+    name: str
+    kind: str  # "euclidean" or "quaternion"
+    ambient: slice
+    tangent: slice
+
+    @property
+    def ambient_dim(self) -> int:
+        return self.ambient.stop - self.ambient.start
+
+    @property
+    def tangent_dim(self) -> int:
+        return self.tangent.stop - self.tangent.start
+
+    @property
+    def is_quaternion(self) -> bool:
+        return self.kind == QUATERNION
+
+
+class Space:
+    """Named variables, in keyword order: ``Space(time=1, position=3, orientation="quaternion")``.
+
+    Each keyword is a variable name; its value is a positive ``int`` (a
+    Euclidean variable of that dimension) or ``"quaternion"`` (a unit
+    quaternion, scalar first). Arrays of samples are ``(N, ambient_dim)`` with
+    the variables' columns side by side in this order; tangent vectors and
+    covariances are ``tangent_dim`` wide, with 3 columns (a rotation vector in
+    radians, world frame) per quaternion.
+    """
+
+    def __init__(self, **variables: int | str) -> None:
+        if not variables:
+            raise ValueError("a Space needs at least one variable, e.g. Space(position=3)")
+        self._vars: dict[str, _Variable] = {}
+        a = t = 0
+        for name, spec in variables.items():
+            if isinstance(spec, str):
+                if spec != QUATERNION:
+                    raise ValueError(
+                        f"variable {name!r}: unknown kind {spec!r}; use an int dimension "
+                        f"or {QUATERNION!r}"
+                    )
+                var = _Variable(name, QUATERNION, slice(a, a + 4), slice(t, t + 3))
+            elif isinstance(spec, (int, np.integer)) and not isinstance(spec, bool) and spec > 0:
+                spec = int(spec)
+                var = _Variable(name, "euclidean", slice(a, a + spec), slice(t, t + spec))
+            else:
+                raise ValueError(
+                    f"variable {name!r}: dimension must be a positive int or {QUATERNION!r}, "
+                    f"got {spec!r}"
+                )
+            self._vars[name] = var
+            a, t = var.ambient.stop, var.tangent.stop
+        self._ambient_dim, self._tangent_dim = a, t
+
+    # ---------------------------------------------------------------- layout
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Variable names in column order."""
+        return tuple(self._vars)
+
+    @property
+    def ambient_dim(self) -> int:
+        """Number of data columns (4 per quaternion)."""
+        return self._ambient_dim
+
+    @property
+    def tangent_dim(self) -> int:
+        """Dimension of the tangent space (3 per quaternion); covariances are this size."""
+        return self._tangent_dim
+
+    @property
+    def quaternion_names(self) -> tuple[str, ...]:
+        return tuple(n for n, v in self._vars.items() if v.is_quaternion)
+
+    @property
+    def euclidean_names(self) -> tuple[str, ...]:
+        return tuple(n for n, v in self._vars.items() if not v.is_quaternion)
+
+    def _var(self, name: str) -> _Variable:
+        try:
+            return self._vars[name]
+        except KeyError:
+            raise ValueError(f"unknown variable {name!r}; this space has {list(self.names)}") from None
+
+    def is_quaternion(self, name: str) -> bool:
+        return self._var(name).is_quaternion
+
+    def dim(self, name: str) -> int:
+        """Ambient dimension of one variable (4 for a quaternion)."""
+        return self._var(name).ambient_dim
+
+    def columns(self, name: str) -> slice:
+        """Slice of the data columns of variable ``name``."""
+        return self._var(name).ambient
+
+    def tangent_columns(self, name: str) -> slice:
+        """Slice of the tangent (covariance) columns of variable ``name``."""
+        return self._var(name).tangent
+
+    def column_names(self) -> list[str]:
+        """Human-readable names of the data columns, e.g. ``position[0]`` or ``orientation.qw``."""
+        out: list[str] = []
+        for v in self._vars.values():
+            if v.is_quaternion:
+                out += [f"{v.name}.{c}" for c in ("qw", "qx", "qy", "qz")]
+            elif v.ambient_dim == 1:
+                out.append(v.name)
+            else:
+                out += [f"{v.name}[{i}]" for i in range(v.ambient_dim)]
+        return out
+
+    def ambient_index(self, names: Iterable[str]) -> np.ndarray:
+        """Integer indices of the data columns of several variables, in the order given."""
+        return np.concatenate([np.arange(self.columns(n).start, self.columns(n).stop) for n in names])
+
+    def tangent_index(self, names: Iterable[str]) -> np.ndarray:
+        """Integer indices of the tangent columns of several variables, in the order given."""
+        return np.concatenate(
+            [np.arange(self.tangent_columns(n).start, self.tangent_columns(n).stop) for n in names]
+        )
+
+    def subspace(self, names: Iterable[str]) -> Space:
+        """A ``Space`` of some of the variables, in the order given."""
+        names = list(names)
+        if not names:
+            raise ValueError("a subspace needs at least one variable")
+        if len(set(names)) != len(names):
+            raise ValueError(f"variables repeated in {names}")
+        return Space(**{n: self._spec(n) for n in names})
+
+    def _spec(self, name: str) -> int | str:
+        v = self._var(name)
+        return QUATERNION if v.is_quaternion else v.ambient_dim
+
+    # ---------------------------------------------------------- conversions
+    def to_dict(self) -> dict[str, int | str]:
+        """The variables as ``{name: dim or "quaternion"}`` (insertion ordered)."""
+        return {n: self._spec(n) for n in self.names}
+
+    @classmethod
+    def from_dict(cls, spec: Mapping[str, int | str]) -> Space:
+        return cls(**dict(spec))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Space) and list(self.to_dict().items()) == list(
+            other.to_dict().items()
+        )
+
+    def __hash__(self) -> int:
+        return hash(tuple(self.to_dict().items()))
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{n}={s!r}" for n, s in self.to_dict().items())
+        return f"Space({inner})"
+
+    # ----------------------------------------------------------- validation
+    def validate(self, X: ArrayLike | Mapping[str, ArrayLike], names: Iterable[str] | None = None,
+                 what: str = "X") -> NDArray[np.float64]:
+        """Check and convert samples to a float64 ``(N, d)`` array.
+
+        ``X`` is an ``(N, d)`` array with the columns of ``names`` (default: all
+        variables) side by side, or a dict ``{name: (N, dim) array}`` (a 1-D
+        array is accepted for a 1-dimensional variable). Quaternions are
+        normalised to unit norm. Raises ``ValueError`` naming the variable, row
+        and column for NaN/inf values, zero quaternions, wrong shapes or keys.
+        """
+        names = self.names if names is None else tuple(names)
+        for n in names:
+            self._var(n)
+        width = sum(self.dim(n) for n in names)
+        if isinstance(X, Mapping):
+            missing = [n for n in names if n not in X]
+            extra = [k for k in X if k not in names]
+            if missing or extra:
+                raise ValueError(
+                    f"{what}: expected the keys {list(names)}"
+                    + (f"; missing {missing}" if missing else "")
+                    + (f"; unexpected {extra}" if extra else "")
+                )
+            blocks = []
+            n_rows = None
+            for n in names:
+                block = _as_float_array(X[n], f"{what}[{n!r}]")
+                if block.ndim == 1 and self.dim(n) == 1:
+                    block = block[:, None]
+                elif block.ndim == 1 and block.shape[0] == self.dim(n):
+                    block = block[None, :]
+                if block.ndim != 2 or block.shape[1] != self.dim(n):
+                    raise ValueError(
+                        f"{what}[{n!r}]: expected shape (N, {self.dim(n)}), got {block.shape}"
+                    )
+                if n_rows is not None and block.shape[0] != n_rows:
+                    raise ValueError(
+                        f"{what}: variables have different numbers of rows "
+                        f"({names[0]!r}: {n_rows}, {n!r}: {block.shape[0]})"
+                    )
+                n_rows = block.shape[0]
+                blocks.append(block)
+            arr = np.concatenate(blocks, axis=1)
+        else:
+            arr = _as_float_array(X, what)
+            if arr.ndim == 1 and arr.shape[0] == width:
+                arr = arr[None, :]
+            if arr.ndim != 2 or arr.shape[1] != width:
+                cols = " ".join(self.subspace(names).column_names())
+                raise ValueError(
+                    f"{what}: expected an array of shape (N, {width}) with columns [{cols}], "
+                    f"got shape {arr.shape}"
+                )
+        if arr.shape[0] == 0:
+            raise ValueError(f"{what}: no samples (0 rows)")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            name, sub = self._locate(names, col)
+            raise ValueError(
+                f"{what}: non-finite value {arr[row, col]} in variable {name!r} "
+                f"(column {sub}) at row {row}"
+            )
+        out = arr.copy() if arr is X else arr
+        offset = 0
+        for n in names:
+            d = self.dim(n)
+            if self.is_quaternion(n):
+                block = out[:, offset:offset + d]
+                norm = np.linalg.norm(block, axis=1)
+                zero = np.flatnonzero(norm < 1e-12)
+                if zero.size:
+                    raise ValueError(
+                        f"{what}: variable {n!r} has a zero quaternion at row {zero[0]} "
+                        f"({zero.size} row(s) in all); quaternions must be non-zero [qw qx qy qz]"
+                    )
+                out[:, offset:offset + d] = block / norm[:, None]
+            offset += d
+        return out
+
+    def _locate(self, names: tuple[str, ...], col: int) -> tuple[str, int]:
+        offset = 0
+        for n in names:
+            d = self.dim(n)
+            if col < offset + d:
+                return n, col - offset
+            offset += d
+        raise IndexError(col)
+
+    def split(self, X: NDArray[np.float64], names: Iterable[str] | None = None
+              ) -> dict[str, NDArray[np.float64]]:
+        """Inverse of concatenation: ``(N, d)`` array -> ``{name: (N, dim)}`` views."""
+        names = self.names if names is None else tuple(names)
+        out, offset = {}, 0
+        for n in names:
+            d = self.dim(n)
+            out[n] = X[..., offset:offset + d]
+            offset += d
+        return out
+
+    def canonicalize(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Copy of ``(..., ambient_dim)`` samples with every quaternion made canonical (w >= 0)."""
+        X = np.array(X, dtype=np.float64)
+        for n in self.quaternion_names:
+            c = self.columns(n)
+            X[..., c] = quat.canonical(X[..., c])
+        return X
+
+
+def _as_float_array(X: ArrayLike, what: str) -> NDArray[np.float64]:
+    try:
+        return np.array(X, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: expected numeric data ({exc})") from None
