@@ -119,7 +119,8 @@ def to_rotvec(q: ArrayLike) -> Array:
     sign = np.where(w < 0.0, -1.0, 1.0)
     safe = np.where(vnorm > 0.0, vnorm, 1.0)
     # atan2(|v|, |w|) / |v| -> 1 / |w| as |v| -> 0, so the limit is finite.
-    scale = np.where(vnorm > 0.0, 2.0 * np.arctan2(vnorm, aw) / safe, 2.0 / np.where(aw > 0, aw, 1.0))
+    limit = 2.0 / np.where(aw > 0, aw, 1.0)
+    scale = np.where(vnorm > 0.0, 2.0 * np.arctan2(vnorm, aw) / safe, limit)
     return v * (sign * scale)[..., None]
 
 

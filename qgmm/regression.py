@@ -211,7 +211,8 @@ def _transports(space: Space, names: tuple[str, ...], D: Array) -> Array | None:
     off = 0
     for n in names:
         if space.is_quaternion(n):
-            A[..., off:off + 3, off:off + 3] = quat.to_matrix(quat.from_rotvec(-0.5 * D[..., off:off + 3]))
+            half_back = quat.from_rotvec(-0.5 * D[..., off:off + 3])
+            A[..., off:off + 3, off:off + 3] = quat.to_matrix(half_back)
             off += 3
         else:
             d = space.dim(n)

@@ -112,7 +112,9 @@ class Space:
         try:
             return self._vars[name]
         except KeyError:
-            raise ValueError(f"unknown variable {name!r}; this space has {list(self.names)}") from None
+            raise ValueError(
+                f"unknown variable {name!r}; this space has {list(self.names)}"
+            ) from None
 
     def is_quaternion(self, name: str) -> bool:
         return self._var(name).is_quaternion
@@ -143,7 +145,8 @@ class Space:
 
     def ambient_index(self, names: Iterable[str]) -> np.ndarray:
         """Integer indices of the data columns of several variables, in the order given."""
-        return np.concatenate([np.arange(self.columns(n).start, self.columns(n).stop) for n in names])
+        return np.concatenate([np.arange(self.columns(n).start, self.columns(n).stop)
+                               for n in names])
 
     def tangent_index(self, names: Iterable[str]) -> np.ndarray:
         """Integer indices of the tangent columns of several variables, in the order given."""
@@ -246,7 +249,7 @@ class Space:
             row, col = np.argwhere(bad)[0]
             name, sub = self._locate(names, col)
             raise ValueError(
-                f"{what}: non-finite value {arr[row, col]} in variable {name!r} "
+                f"{what}: non-finite value {arr[row, col]} in {name!r} "
                 f"(column {sub}) at row {row}"
             )
         out = arr.copy() if arr is X else arr

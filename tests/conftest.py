@@ -1,0 +1,46 @@
+"""Shared fixtures: known mixtures to sample from."""
+
+import numpy as np
+import pytest
+
+from qgmm import QGMM, Space
+from qgmm import quaternion as Q
+
+
+def make_model(space, weights, means, covariances, covariance_type="full"):
+    """A fitted-looking QGMM with the given parameters (for sampling and references)."""
+    from qgmm import gaussian
+
+    model = QGMM(space, len(weights), covariance_type=covariance_type, random_state=0)
+    model.weights_ = np.asarray(weights, float)
+    model.means_ = np.asarray(means, float)
+    model.covariances_ = np.asarray(covariances, float)
+    model.precisions_cholesky_ = gaussian.precision_cholesky(model.covariances_, covariance_type)
+    return model
+
+
+def random_spd(rng, d, scale):
+    A = rng.normal(size=(d, d))
+    S = A @ A.T / d + 0.3 * np.eye(d)
+    return S * scale
+
+
+@pytest.fixture
+def pose_truth():
+    """Three well-separated pose components in Space(position=3, orientation=quaternion)."""
+    rng = np.random.default_rng(42)
+    space = Space(position=3, orientation="quaternion")
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.2, 0.0], [0.0, 1.0, 0.5]])
+    orientations = Q.random(3, rng)
+    # include one mean near the w = 0 sign flip, as data through 180 deg has
+    orientations[2] = Q.canonical(Q.from_rotvec(np.array([0.0, 0.3, np.pi - 0.05])))
+    covs = []
+    for _ in range(3):
+        S = random_spd(rng, 6, 1.0)
+        S[:3, :3] *= 0.01  # 10 cm
+        S[3:, 3:] *= 0.04  # 0.2 rad
+        S[:3, 3:] *= 0.02
+        S[3:, :3] *= 0.02
+        covs.append(S)
+    means = np.column_stack([positions, orientations])
+    return make_model(space, [0.5, 0.3, 0.2], means, np.array(covs))
