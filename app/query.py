@@ -1,0 +1,194 @@
+"""The query: regress one variable on the others at the gizmo's pose and time. No viser.
+
+Modes (labels are part of the interface):
+
+- ``"Position → orientation"``: the gizmo's position (and the time slider, when time
+  is modelled) in, the orientation and its covariance out;
+- ``"Orientation → position"``: the gizmo's orientation (and time) in, the position out;
+- ``"Time → pose"``: the time slider in, position and/or orientation out;
+- ``"Density"``: no output, only the model density at the gizmo's pose (and time).
+
+Every mode reports the log density of its inputs under the model's marginal and
+compares it with the same density at the data, so a query outside the data (for a
+robot: outside its reachable space) says so.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from qgmm import QGMM
+
+from .drawing import sigma_angle_deg, sigma_length
+
+Array = NDArray[np.float64]
+
+POS_TO_ORI = "Position → orientation"
+ORI_TO_POS = "Orientation → position"
+TIME_TO_POSE = "Time → pose"
+DENSITY = "Density"
+#: Below this percentile of the data's density a query counts as outside the data.
+OUTSIDE_PERCENTILE = 1.0
+
+
+def available_modes(names: tuple[str, ...]) -> list[str]:
+    """Query modes that make sense for a model over ``names``."""
+    modes = []
+    if "position" in names and "orientation" in names:
+        modes += [POS_TO_ORI, ORI_TO_POS]
+    if "time" in names and len(names) > 1:
+        modes.append(TIME_TO_POSE)
+    modes.append(DENSITY)
+    return modes
+
+
+def mode_variables(mode: str, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(inputs, outputs)`` of a mode for a model over ``names`` (outputs may be empty)."""
+    with_time = ("time",) if "time" in names else ()
+    if mode == POS_TO_ORI:
+        return with_time + ("position",), ("orientation",)
+    if mode == ORI_TO_POS:
+        return with_time + ("orientation",), ("position",)
+    if mode == TIME_TO_POSE:
+        return ("time",), tuple(n for n in names if n != "time")
+    if mode == DENSITY:
+        return tuple(names), ()
+    raise ValueError(f"unknown query mode {mode!r}; choose one of "
+                     f"{[POS_TO_ORI, ORI_TO_POS, TIME_TO_POSE, DENSITY]}")
+
+
+def reference_log_density(model: QGMM, inputs: tuple[str, ...], X_inputs: Array) -> Array:
+    """Log density of the data's input columns ``X_inputs (n, d)`` under the marginal of
+    ``inputs`` (sorted, for percentiles)."""
+    marginal = model if tuple(model.space.names) == tuple(inputs) else model.marginal(list(inputs))
+    return np.sort(marginal.score_samples(X_inputs))
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    """Outcome of one query (shapes for a single query; covariance over the outputs'
+    tangent columns, m² and rad², world-frame rotation vectors)."""
+
+    mode: str
+    inputs: dict[str, Array]
+    outputs: tuple[str, ...]
+    mean: dict[str, Array]
+    covariance: Array | None
+    responsibilities: Array
+    log_density: float
+    percentile: float | None
+    draw_position: Array  # where to draw the result frame (m)
+    draw_wxyz: Array | None  # its orientation, when there is one
+    cov_position: Array | None  # (3, 3) m²
+    cov_rotation: Array | None  # (3, 3) rad²
+
+    @property
+    def outside(self) -> bool:
+        return self.percentile is not None and self.percentile < OUTSIDE_PERCENTILE
+
+    def to_dict(self) -> dict:
+        """JSON-ready export of the query and its answer."""
+        return {
+            "format": "qgmm-query", "mode": self.mode,
+            "conventions": "quaternions scalar first [w, x, y, z]; covariance over world-frame "
+                           "rotation vectors (rad^2) and metres (m^2)",
+            "inputs": {k: np.asarray(v).tolist() for k, v in self.inputs.items()},
+            "outputs": {k: np.asarray(v).tolist() for k, v in self.mean.items()},
+            "covariance": None if self.covariance is None else self.covariance.tolist(),
+            "responsibilities": self.responsibilities.tolist(),
+            "log_density": self.log_density,
+            "density_percentile_of_data": self.percentile,
+        }
+
+    def to_json(self) -> bytes:
+        return json.dumps(self.to_dict(), indent=1).encode("utf-8")
+
+
+def run_query(model: QGMM, mode: str, position: Array, wxyz: Array, time: float,
+              reference: Array | None = None) -> QueryResult:
+    """Answer a query in ``mode`` at the gizmo's ``position`` (m), ``wxyz`` and ``time``.
+
+    ``reference`` is the sorted log density of the data under the same inputs'
+    marginal (:func:`reference_log_density`); the result's ``percentile`` is the share
+    of data points (in %) whose density is below the query's.
+    """
+    names = tuple(model.space.names)
+    ins, outs = mode_variables(mode, names)
+    given = {"time": np.float64(time), "position": np.asarray(position, float),
+             "orientation": np.asarray(wxyz, float)}
+    inputs = {n: given[n] for n in ins}
+    missing = [n for n in ins if n not in names]
+    if missing:
+        raise ValueError(f"mode {mode!r} needs {missing}, which the model does not have")
+    if outs:
+        pred = model.regress(inputs, output=list(outs))
+        mean = {n: np.asarray(pred[n]) for n in outs}
+        cov = np.asarray(pred.covariance)
+        resp = np.asarray(pred.responsibilities)
+        logd = float(pred.log_density)
+    else:
+        X = np.concatenate([np.atleast_1d(inputs[n]) for n in names])[None]
+        marginal = model
+        resp = marginal.predict_proba(X)[0]
+        logd = float(marginal.score_samples(X)[0])
+        mean, cov = {}, None
+    out_space = model.space.subspace(outs) if outs else None
+    cov_p = cov_r = None
+    if out_space is not None and "position" in outs:
+        t = out_space.tangent_columns("position")
+        cov_p = cov[t, t]
+    if out_space is not None and "orientation" in outs:
+        t = out_space.tangent_columns("orientation")
+        cov_r = cov[t, t]
+    draw_pos = mean.get("position", inputs.get("position", np.asarray(position, float)))
+    draw_wxyz = mean.get("orientation", inputs.get("orientation"))
+    pct = None
+    if reference is not None and len(reference):
+        pct = float(100.0 * np.searchsorted(reference, logd) / len(reference))
+    return QueryResult(mode, inputs, outs, mean, cov, resp, logd, pct,
+                       np.asarray(draw_pos, float), None if draw_wxyz is None
+                       else np.asarray(draw_wxyz, float), cov_p, cov_r)
+
+
+def readout(result: QueryResult, region: str = "the data", top: int = 3) -> str:
+    """Markdown readout: inputs, the regressed value, its 1-sigma size, the responsibilities
+    and the density compared with the data."""
+    lines = [f"**{result.mode}**"]
+    ins = []
+    for n, v in result.inputs.items():
+        v = np.atleast_1d(v)
+        if n == "time":
+            ins.append(f"t = {v[0]:.3f}")
+        elif n == "position":
+            ins.append("position (" + ", ".join(f"{x:.3f}" for x in v) + ") m")
+        else:
+            ins.append("orientation [" + ", ".join(f"{x:.3f}" for x in v) + "]")
+    lines.append("")
+    lines.append("Given " + "; ".join(ins) + ".")
+    lines.append("")
+    if "orientation" in result.mean:
+        q = result.mean["orientation"]
+        lines.append("- Quaternion [w, x, y, z]: [" + ", ".join(f"{x:.3f}" for x in q) + "]")
+        lines.append(f"- 1σ angle: {sigma_angle_deg(result.cov_rotation):.2f}° (widest axis)")
+    if "position" in result.mean:
+        p = result.mean["position"]
+        lines.append("- Position: (" + ", ".join(f"{x:.3f}" for x in p) + ") m")
+        lines.append(f"- 1σ length: {100 * sigma_length(result.cov_position):.2f} cm")
+    if "time" in result.mean:
+        lines.append(f"- Time: {float(np.atleast_1d(result.mean['time'])[0]):.3f}")
+    order = np.argsort(result.responsibilities)[::-1][:top]
+    lines.append("- Responsibilities: " + " · ".join(
+        f"#{k} {result.responsibilities[k]:.2f}" for k in order))
+    dens = f"- Density: log p = {result.log_density:.2f}"
+    if result.percentile is not None:
+        if result.outside:
+            share = "all" if result.percentile == 0 else f"{100 - result.percentile:.1f}%"
+            dens += f", **outside {region}** (lower than at {share} of its points)"
+        else:
+            dens += f", higher than {result.percentile:.0f}% of {region}"
+    lines.append(dens)
+    return "\n".join(lines)
