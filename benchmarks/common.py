@@ -1,0 +1,407 @@
+"""Shared helpers for the benchmark scripts: machine report, timer, data, tables.
+
+Every script prints (and with ``--out`` writes) a Markdown document made of a
+header from :func:`environment_report` (machine, library versions, BLAS
+threads and kernel as threadpoolctl sees them, the OpenBLAS environment
+variables, the git commit and the load average) and one or more tables from
+:func:`markdown_table`.
+
+Timings use ``time.perf_counter``; :func:`median_time` runs warm-up calls
+first and reports the median of the repetitions. The machine has 2 cores
+shared with other work, so every row also records the 1-minute load average
+(``os.getloadavg``) at the time it was measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+
+if str(REPO) not in sys.path:  # fallback when qgmm is not installed (pip install -e .)
+    sys.path.append(str(REPO))
+
+OPENBLAS_VARS = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS",
+                 "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+# --------------------------------------------------------------- reporting
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _cpu_flags() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                wanted = ("avx2", "fma", "avx512f", "avx512dq", "avx512vl")
+                return " ".join(f for f in wanted if f in flags) or "none of avx2/fma/avx512"
+    except OSError:
+        pass
+    return "unknown"
+
+
+def _mem_total_gib() -> float:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return float("nan")
+
+
+def git_commit() -> str:
+    """Short commit hash of the work tree, with a note if the core has local edits.
+
+    If ``qgmm`` is imported from somewhere else (e.g. ``PYTHONPATH`` pointing at a
+    ``git archive`` of an older commit, for a "before" run), that path is reported,
+    with the commit named by the environment variable ``QGMM_BENCH_COMMIT``.
+    """
+    import qgmm
+
+    source = Path(qgmm.__file__).resolve().parent
+    if source != REPO / "qgmm":
+        label = os.environ.get("QGMM_BENCH_COMMIT", "unknown commit")
+        return f"{label} (qgmm imported from {source})"
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "qgmm"], cwd=REPO,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return head + (" +uncommitted changes in qgmm/" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def load_average() -> str:
+    """The 1, 5 and 15-minute load averages, e.g. ``'1.02 0.87 0.55'``."""
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "n/a"
+
+
+def load1() -> float:
+    """The 1-minute load average (2 cores: above 1 means another job shares the CPUs)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def _versions() -> list[tuple[str, str]]:
+    out = [("python", platform.python_version())]
+    for name in ("numpy", "scipy", "sklearn", "gmr", "qgmm", "threadpoolctl"):
+        try:
+            module = __import__(name)
+            out.append((name, getattr(module, "__version__", "?")))
+        except ImportError:
+            out.append((name, "not installed"))
+    return out
+
+
+def blas_info() -> list[dict]:
+    """threadpoolctl's view of the loaded BLAS/OpenMP libraries (numpy is imported first)."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return []
+    import scipy.linalg  # noqa: F401  (load scipy's BLAS too, if it has its own)
+
+    return threadpool_info()
+
+
+def environment_report(title: str, command: str | None = None) -> str:
+    """Markdown header: title, command, date, machine, versions, BLAS, env vars, commit, load."""
+    if command is None:
+        script = Path(sys.argv[0]).resolve()
+        try:
+            script = script.relative_to(REPO)
+        except ValueError:
+            pass
+        command = "python " + " ".join([str(script), *sys.argv[1:]])
+    lines = [f"## {title}", ""]
+    lines.append(f"- command: `{command}`")
+    lines.append(f"- date: {_dt.datetime.now().isoformat(timespec='seconds')}")
+    lines.append(f"- git commit: {git_commit()}")
+    lines.append(f"- machine: {platform.system()} {platform.machine()}, {_cpu_model()} "
+                 f"({_cpu_flags()}), {os.cpu_count()} logical CPUs, "
+                 f"{_mem_total_gib():.1f} GiB RAM")
+    lines.append("- versions: " + ", ".join(f"{n} {v}" for n, v in _versions()))
+    for lib in blas_info():
+        lines.append(
+            f"- threadpool: {lib.get('internal_api')} {lib.get('version', '')} "
+            f"kernel={lib.get('architecture', 'n/a')} threads={lib.get('num_threads')} "
+            f"({Path(lib.get('filepath', '')).name})")
+    env = ", ".join(f"{v}={os.environ[v]!r}" if v in os.environ else f"{v} unset"
+                    for v in OPENBLAS_VARS)
+    lines.append(f"- environment: {env}")
+    lines.append(f"- load average at start (1/5/15 min): {load_average()}")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    """A GitHub Markdown table; floats are printed as given (format them before)."""
+    out = ["| " + " | ".join(map(str, headers)) + " |",
+           "| " + " | ".join("---" for _ in headers) + " |"]
+    out += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
+    return "\n".join(out) + "\n"
+
+
+def emit(text: str, out: str | None) -> None:
+    """Print the document and, with ``--out``, write it to that file."""
+    print(text, flush=True)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text)
+        print(f"[written to {out}]", file=sys.stderr)
+
+
+def base_parser(description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--quick", action="store_true",
+                        help="tiny sizes (runs in well under 30 s): checks that the script works")
+    parser.add_argument("--out", help="also write the Markdown output to this file")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="repetitions per measurement (the median is reported)")
+    return parser
+
+
+# ------------------------------------------------------------------ timing
+@dataclass
+class Timing:
+    """Repeated wall-clock measurements of one thing (seconds)."""
+
+    times: list[float] = field(default_factory=list)
+    loads: list[float] = field(default_factory=list)
+
+    @property
+    def median(self) -> float:
+        return statistics.median(self.times)
+
+    @property
+    def spread(self) -> str:
+        """``min-max`` of the repetitions, for the tables."""
+        return f"{min(self.times):.3g}-{max(self.times):.3g}"
+
+    @property
+    def load(self) -> float:
+        return max(self.loads) if self.loads else float("nan")
+
+
+def median_time(fn: Callable[[], object], repeats: int = 3, warmup: int = 1) -> Timing:
+    """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times timed with ``perf_counter``."""
+    for _ in range(warmup):
+        fn()
+    timing = Timing()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        timing.times.append(time.perf_counter() - t0)
+        timing.loads.append(load1())
+    return timing
+
+
+def fmt_time(seconds: float) -> str:
+    """Seconds in a readable unit (µs, ms or s), 3 significant digits."""
+    if not np.isfinite(seconds):
+        return "n/a"
+    if seconds < 1e-3:
+        return f"{seconds * 1e6:.3g} µs"
+    if seconds < 1.0:
+        return f"{seconds * 1e3:.3g} ms"
+    return f"{seconds:.3g} s"
+
+
+# -------------------------------------------------------------------- data
+def make_pose_data(n: int, seed: int = 0, n_clusters: int = 8, chunk: int = 1_000_000
+                   ) -> np.ndarray:
+    """``(n, 7)`` pose samples ``[x, y, z, qw, qx, qy, qz]`` from a mixture of ``n_clusters``.
+
+    Each cluster has a position mean in a 1 m cube with 5-15 cm spread and an
+    orientation mean drawn uniformly, with 0.1-0.4 rad of rotation noise
+    (``exp_map(mu, d) = exp(d/2) ⊗ mu``) correlated with the position offset,
+    so covariances are full. Generated in chunks into one preallocated array,
+    so the peak memory of generation is the data itself plus one chunk.
+    Quaternions are canonical (w >= 0), as a sensor gives them.
+    """
+    from qgmm import quaternion as Q
+
+    rng = np.random.default_rng(seed)
+    pos_means = rng.uniform(-0.5, 0.5, size=(n_clusters, 3))
+    pos_sd = rng.uniform(0.05, 0.15, size=n_clusters)
+    rot_means = Q.random(n_clusters, rng)
+    rot_sd = rng.uniform(0.1, 0.4, size=n_clusters)
+    coupling = rng.normal(scale=1.0, size=(n_clusters, 3, 3))
+    out = np.empty((n, 7))
+    for start in range(0, n, chunk):
+        m = min(chunk, n - start)
+        labels = rng.integers(n_clusters, size=m)
+        e = rng.standard_normal((m, 3))
+        out[start:start + m, :3] = pos_means[labels] + pos_sd[labels, None] * e
+        d = rot_sd[labels, None] * (0.6 * rng.standard_normal((m, 3))
+                                    + 0.4 * np.einsum("mij,mj->mi", coupling[labels], e))
+        q = Q.exp_map(rot_means[labels], d)
+        out[start:start + m, 3:] = Q.canonical(q)
+    return out
+
+
+def flatten_poses(X: np.ndarray) -> np.ndarray:
+    """6-D Euclidean version of pose data: position and the rotation vector of the
+    quaternion (relative to the identity) -- what a user gives scikit-learn."""
+    from qgmm import quaternion as Q
+
+    return np.column_stack([X[:, :3], Q.to_rotvec(X[:, 3:])])
+
+
+def hard_labels(X: np.ndarray, K: int, seed: int = 0) -> np.ndarray:
+    """Labels of the nearest of ``K`` random data points (Euclidean, in chunks): a cheap,
+    reproducible start shared by both libraries."""
+    rng = np.random.default_rng(seed)
+    centers = X[rng.choice(X.shape[0], K, replace=False)]
+    labels = np.empty(X.shape[0], dtype=np.intp)
+    for s in range(0, X.shape[0], 262_144):
+        block = X[s:s + 262_144]
+        d2 = (block**2).sum(1)[:, None] - 2 * block @ centers.T + (centers**2).sum(1)[None]
+        labels[s:s + 262_144] = np.argmin(d2, axis=1)
+    # make sure every component has a few members
+    for k in range(K):
+        if not np.any(labels == k):
+            labels[rng.choice(X.shape[0], 10, replace=False)] = k
+    return labels
+
+
+def euclidean_params_from_labels(X: np.ndarray, labels: np.ndarray, K: int,
+                                 reg_covar: float = 1e-6):
+    """Weights, means, full covariances (+ reg_covar) of a hard partition of Euclidean ``X``:
+    the same M-step both libraries run from one-hot responsibilities."""
+    D = X.shape[1]
+    nk = np.bincount(labels, minlength=K).astype(float)
+    means = np.zeros((K, D))
+    np.add.at(means, labels, X)
+    means /= nk[:, None]
+    covs = np.zeros((K, D, D))
+    for k in range(K):
+        Z = X[labels == k] - means[k]
+        covs[k] = Z.T @ Z / nk[k] + reg_covar * np.eye(D)
+    return nk / nk.sum(), means, covs
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident set size of this process (VmHWM from /proc/self/status), bytes."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def current_rss_bytes() -> int:
+    """Current resident set size (VmRSS), bytes."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    return -1
+
+
+def reset_peak_rss() -> bool:
+    """Reset VmHWM to the current RSS (Linux: write 5 to /proc/self/clear_refs)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+# ------------------------------------------------------------- EM timing
+def qgmm_fit(space, X, labels, K, n, **kwargs):
+    """Fit ``QGMM(space, K, max_iter=n, tol=0)`` from ``init_labels=labels``.
+
+    Returns ``(seconds, n_iter_, callback intervals (s), model)``.
+    """
+    import time as _time
+
+    from qgmm import QGMM
+
+    model = QGMM(space, K, max_iter=n, tol=0.0, n_init=1, random_state=0, **kwargs)
+    stamps: list[float] = []
+    t0 = _time.perf_counter()
+    model.fit(X, init_labels=labels, callback=lambda p: stamps.append(_time.perf_counter()))
+    seconds = _time.perf_counter() - t0
+    return seconds, model.n_iter_, list(np.diff(stamps)), model
+
+
+def sklearn_fit(E, init, K, n):
+    """Fit scikit-learn ``GaussianMixture(K, "full", max_iter=n, tol=0, n_init=1)`` from
+    ``init = (weights, means, precisions)``. Returns ``(seconds, n_iter_, None, model)``."""
+    from sklearn.mixture import GaussianMixture
+
+    w, mu, prec = init
+    model = GaussianMixture(K, covariance_type="full", max_iter=n, tol=0.0, n_init=1,
+                            init_params="random_from_data", weights_init=w, means_init=mu,
+                            precisions_init=prec, random_state=0)
+    t0 = time.perf_counter()
+    model.fit(E)
+    return time.perf_counter() - t0, model.n_iter_, None, model
+
+
+@dataclass
+class PerIteration:
+    """Result of :func:`per_iteration`."""
+
+    median: float  # seconds per EM iteration
+    values: list[float]  # one per repetition
+    callback: float  # median time between callbacks (QGMM only, else nan)
+    iterations: int  # n_iter_ of the long fit
+    load: float  # highest 1-minute load average seen
+    model: object  # the last long fit
+
+
+def per_iteration(fit: Callable[[int], tuple], n: int, repeats: int) -> PerIteration:
+    """Seconds per EM iteration: median over ``repeats`` of
+    ``(T(max_iter=n) - T(max_iter=1)) / (n_iter_(n) - n_iter_(1))``.
+
+    ``fit(m)`` fits with ``max_iter=m, tol=0`` and returns ``(seconds, n_iter_,
+    callback intervals or None, model)``. One untimed ``fit(1)`` warms up first.
+    The difference cancels what every fit pays once (validation, initialisation,
+    the final scoring pass), leaving only EM iterations.
+    """
+    fit(1)
+    values, intervals, loads = [], [], []
+    model = None
+    i_n = 0
+    for _ in range(repeats):
+        t1, i1, _, _ = fit(1)
+        tn, i_n, cb, model = fit(n)
+        if i_n <= i1:
+            raise RuntimeError(f"fit ran {i_n} iterations with max_iter={n}, tol=0")
+        values.append((tn - t1) / (i_n - i1))
+        intervals += cb or []
+        loads.append(load1())
+    cb_median = float(np.median(intervals)) if intervals else float("nan")
+    return PerIteration(float(np.median(values)), values, cb_median, i_n, max(loads), model)
