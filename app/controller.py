@@ -768,8 +768,11 @@ class App:
     # ============================================================ uploads
     def _on_upload(self, event: Any) -> None:
         upload = self.panels.upload.value
-        name, content = upload.name, upload.content
-        client = event.client
+        self.upload_data(upload.name, upload.content, event.client)
+
+    def upload_data(self, name: str, content: bytes, client: Any = None) -> None:
+        """Open uploaded bytes: a URDF (sample its reachable space) or a pose file. A bad
+        file gives a notification; the data and model stay."""
         if sources.is_urdf(name, content):
             def load(ctx: JobContext) -> Dataset:
                 path = sources.save_upload(name, content)
@@ -777,6 +780,7 @@ class App:
                 ctx.check()
                 src = RobotSource(robot, path, robot.default_link, self.robot_samples)
                 data = sources.sample_robot(src, cancelled=ctx.cancelled)
+                ctx.check()
                 self._remember_upload(name, src)
                 return data
         else:
@@ -788,9 +792,11 @@ class App:
 
     def _on_import_model(self, event: Any) -> None:
         upload = self.panels.import_model.value
-        name, content = upload.name, upload.content
-        client = event.client
+        self.import_model(upload.name, upload.content, event.client)
 
+    def import_model(self, name: str, content: bytes, client: Any = None) -> None:
+        """Open an uploaded model file. Over the current data's variables it becomes the
+        model; otherwise the data becomes samples of the model."""
         def job(ctx: JobContext) -> None:
             try:
                 model = qgmm.load(content)
@@ -806,7 +812,9 @@ class App:
                                0 if data is None else len(data), 0.0,
                                tuple(getattr(model, "history_", ())), note=f"imported {name}")
             if data is not None and set(model.space.names) <= set(data.variables):
-                if self.worker.commit(ctx, lambda: self._adopt_model(model, record)):
+                if self.worker.commit(ctx, lambda: self.state.set_model(model, record)):
+                    self._sync_model_panel(model)
+                    self._model_changed(record)
                     self.notify("Model imported", f"{name}: K = {model.n_components}", client,
                                 error=False)
                 return
@@ -819,34 +827,42 @@ class App:
         self.worker.submit(job, "import")
 
     # ============================================================ exports
-    def _on_export_model(self, event: Any) -> None:
+    def model_file(self) -> tuple[str, bytes] | None:
+        """``(file name, JSON bytes)`` of the current model, or None."""
         model = self.state.model
         if model is None:
-            self.notify("Nothing to export", "fit or import a model first", event.client)
-            return
+            return None
         buffer = io.StringIO()
         model.save(buffer)
-        event.client.send_file_download(f"qgmm-model-K{model.n_components}.json",
-                                        buffer.getvalue().encode("utf-8"), save_immediately=True)
+        return f"qgmm-model-K{model.n_components}.json", buffer.getvalue().encode("utf-8")
 
-    def _on_export_query(self, event: Any) -> None:
-        result = self.last_query or self.refresh_query()
-        if result is None:
-            self.notify("Nothing to export", "fit a model and move the query first",
-                        event.client)
-            return
-        event.client.send_file_download("qgmm-query.json", result.to_json(),
-                                        save_immediately=True)
-
-    def _on_export_data(self, event: Any) -> None:
+    def data_file(self) -> tuple[str, bytes] | None:
+        """``(file name, CSV bytes)`` of the current data, or None."""
         data = self.state.data
         if data is None:
-            self.notify("Nothing to export", "no data loaded", event.client)
-            return
-        try:
-            content = sources.export_csv(data)
-        except (ValueError, ImportError) as exc:
-            self.notify("Could not export data", str(exc), event.client)
-            return
+            return None
         stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in data.name)[:60]
-        event.client.send_file_download(f"{stem or 'data'}.csv", content, save_immediately=True)
+        return f"{stem or 'data'}.csv", sources.export_csv(data)
+
+    def _send(self, event: Any, what: str, make) -> None:
+        try:
+            out = make()
+        except (ValueError, ImportError, OSError) as exc:
+            self.notify(f"Could not export {what}", str(exc), event.client)
+            return
+        if out is None:
+            self.notify("Nothing to export", f"there is no {what} yet", event.client)
+            return
+        event.client.send_file_download(out[0], out[1], save_immediately=True)
+
+    def _on_export_model(self, event: Any) -> None:
+        self._send(event, "model", self.model_file)
+
+    def _on_export_query(self, event: Any) -> None:
+        def make():
+            result = self.refresh_query()
+            return None if result is None else ("qgmm-query.json", result.to_json())
+        self._send(event, "query", make)
+
+    def _on_export_data(self, event: Any) -> None:
+        self._send(event, "data", self.data_file)

@@ -1,0 +1,136 @@
+"""The wired app on a real viser server (port 0), driven from Python without a browser."""
+
+import io
+
+import numpy as np
+import pytest
+
+import qgmm
+from app import create_app
+from app.query import ORI_TO_POS
+from app.sources import SYNTHETIC_NAME
+from qgmm.data import PoseData, save_poses
+
+
+@pytest.fixture()
+def running():
+    server, app = create_app(port=0, n_components=3)
+    app.start(choice=SYNTHETIC_NAME)
+    assert app.worker.idle(30)
+    yield app
+    app.close()
+    server.stop()
+
+
+def test_start_fits_and_reports(running):
+    app = running
+    assert app.state.model is not None and app.state.model.n_components == 3
+    status = app.panels.status.content
+    assert "K = 3" in status and "log-likelihood" in status and "synthetic: helix" in status
+    assert app.last_query is not None and "Quaternion" in app.panels.readout.content
+    assert app.server.scene.get_handle_by_name("/model/ellipsoids") is not None
+    assert app.server.scene.get_handle_by_name("/model/means") is not None
+    assert app.server.scene.get_handle_by_name("/data/points") is not None
+
+
+def test_components_slider_refits_and_the_newest_setting_wins(running):
+    app = running
+    for k in (9, 4, 6):  # each cancels the previous fit
+        app.panels.components.value = k
+    assert app.worker.idle(30)
+    assert app.state.model.n_components == 6 and "K = 6" in app.panels.status.content
+    app.panels.auto_refit.value = False
+    app.panels.components.value = 2
+    assert app.worker.idle(5) and app.state.model.n_components == 6
+    app.request_fit()
+    assert app.worker.idle(30) and app.state.model.n_components == 2
+
+
+def test_bad_upload_keeps_data_and_model(running):
+    app = running
+    data, model = app.state.data, app.state.model
+    app.upload_data("broken.csv", b"x,y,z,qw,qx,qy,qz\n1,2,3,1,0,0\n")
+    assert app.worker.idle(10)
+    assert app.state.data is data and app.state.model is model
+    title, body = app.state.messages[-1]
+    assert title == "Could not load data" and "broken.csv" in body
+    app.import_model("junk.json", b"{not json")
+    assert app.worker.idle(10) and app.state.model is model
+    assert app.state.messages[-1][0] == "Could not import model"
+
+
+def test_good_upload_replaces_data_and_refits(running, tmp_path):
+    app = running
+    rng = np.random.default_rng(0)
+    poses = PoseData(positions=rng.normal(size=(300, 3)),
+                     quaternions=qgmm.quaternion.random(300, rng), name="mine")
+    save_poses(tmp_path / "mine.csv", poses)
+    app.upload_data("mine.csv", (tmp_path / "mine.csv").read_bytes())
+    assert app.worker.idle(30)
+    assert len(app.state.data) == 300 and app.state.model is not None
+    assert "upload: mine.csv" in app.panels.dataset.options
+    assert app.panels.dataset.value == "upload: mine.csv"
+    name, content = app.data_file()
+    back = qgmm.data.load_poses(io.BytesIO(content), format="csv")
+    np.testing.assert_allclose(back.positions, poses.positions)
+
+
+def test_export_and_import_model_round_trip(running):
+    app = running
+    name, content = app.model_file()
+    assert name.endswith(".json")
+    loaded = qgmm.load(content)
+    assert loaded.n_components == app.state.model.n_components
+    np.testing.assert_array_equal(loaded.means_, app.state.model.means_)
+    app.panels.auto_refit.value = False
+    app.panels.components.value = 7
+    app.request_fit()
+    assert app.worker.idle(30) and app.state.model.n_components == 7
+    app.import_model("back.json", content)
+    assert app.worker.idle(10)
+    assert app.state.model.n_components == 3 and app.panels.components.value == 3
+    assert app.state.messages[-1][0] == "Model imported"
+
+
+def test_query_follows_the_gizmo_and_the_mode(running):
+    app = running
+    first = app.refresh_query()
+    data = app.state.data
+    app.state.query.position = data.positions[-1].copy()
+    moved = app.refresh_query()
+    assert moved.mean["orientation"].tolist() != first.mean["orientation"].tolist()
+    app.panels.query_mode.value = ORI_TO_POS
+    assert app._gizmo_kind == "rotate"
+    res = app.refresh_query()
+    assert "position" in res.mean and "1σ length" in app.panels.readout.content
+    app.state.query.position = np.array([50.0, 50.0, 50.0])
+    app.panels.query_mode.value = app.panels.query_mode.options[0]
+    assert app.last_query.outside and "outside" in app.panels.readout.content
+
+
+def test_model_selection_adopts_the_best_k(running):
+    app = running
+    app.panels.k_range.value = (1, 4)
+    app.request_selection()
+    assert app.worker.idle(60)
+    ks = [k for k, _ in app.state.selection]
+    assert ks == [1, 2, 3, 4]
+    best = min(app.state.selection, key=lambda s: s[1])[0]
+    assert app.state.model.n_components == best == app.panels.components.value
+    assert f"Best K = {best}" in app.panels.bic_text.content
+
+
+def test_variables_and_view_toggles(running):
+    app = running
+    app.panels.var_orientation.value = False
+    assert app.worker.idle(30)
+    assert app.state.model.space.names == ("position",)
+    assert app.server.scene.get_handle_by_name("/model/means") is None
+    assert app.panels.query_mode.options == ("Density",) or \
+        list(app.panels.query_mode.options) == ["Density"]
+    app.panels.sigma1.value = True
+    app.panels.sigma3.value = True
+    e = app.server.scene.get_handle_by_name("/model/ellipsoids")
+    assert len(e.batched_positions) == 3 * app.state.model.n_components
+    app.panels.show_points.value = False
+    assert app.server.scene.get_handle_by_name("/data/points") is None

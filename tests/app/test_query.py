@@ -1,0 +1,88 @@
+"""Query logic: modes, agreement with QGMM.regress, sign invariance, 'outside the data'."""
+
+import json
+
+import numpy as np
+import pytest
+
+from app import query
+from app.sources import synthetic_helix
+from qgmm import QGMM, Space
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    data = synthetic_helix(2000)
+    names = ("time", "position", "orientation")
+    space = Space(time=1, position=3, orientation="quaternion")
+    model = QGMM(space, 6, random_state=0).fit(data.array(names))
+    return data, model
+
+
+def test_modes_depend_on_the_variables():
+    assert query.available_modes(("position", "orientation")) == [
+        query.POS_TO_ORI, query.ORI_TO_POS, query.DENSITY]
+    assert query.TIME_TO_POSE in query.available_modes(("time", "orientation"))
+    assert query.available_modes(("position",)) == [query.DENSITY]
+    assert query.mode_variables(query.POS_TO_ORI, ("time", "position", "orientation")) == (
+        ("time", "position"), ("orientation",))
+    assert query.mode_variables(query.TIME_TO_POSE, ("time", "position", "orientation")) == (
+        ("time",), ("position", "orientation"))
+    with pytest.raises(ValueError, match="unknown query mode"):
+        query.mode_variables("sideways", ("position",))
+
+
+def test_position_query_equals_regress_and_reports_sigma(fitted):
+    data, model = fitted
+    i = 700
+    p, q, t = data.positions[i], data.quaternions[i], data.time[i]
+    ref = query.reference_log_density(model, ("time", "position"),
+                                      data.array(("time", "position")))
+    res = query.run_query(model, query.POS_TO_ORI, p, q, t, ref)
+    direct = model.regress({"time": t, "position": p}, output="orientation")
+    np.testing.assert_allclose(res.mean["orientation"], direct.mean)
+    np.testing.assert_allclose(res.cov_rotation, direct.covariance)
+    assert res.draw_wxyz is not None and res.draw_position.tolist() == list(p)
+    assert not res.outside and res.percentile > 5
+    text = query.readout(res)
+    assert "Quaternion [w, x, y, z]" in text and "1σ angle" in text and "Responsibilities" in text
+    sigma = np.degrees(np.sqrt(np.linalg.eigvalsh(direct.covariance)[-1]))
+    assert f"{sigma:.2f}°" in text
+
+
+def test_far_query_is_outside_the_data(fitted):
+    data, model = fitted
+    ins = ("time", "position")
+    ref = query.reference_log_density(model, ins, data.array(ins))
+    res = query.run_query(model, query.POS_TO_ORI, np.array([3.0, 3.0, 3.0]),
+                          np.array([1.0, 0, 0, 0]), 0.5, ref)
+    assert res.outside and res.percentile == 0.0
+    assert "**outside the reachable space**" in query.readout(res, "the reachable space")
+
+
+def test_orientation_query_does_not_depend_on_the_quaternion_sign(fitted):
+    data, model = fitted
+    q, t = data.quaternions[300], data.time[300]
+    a = query.run_query(model, query.ORI_TO_POS, np.zeros(3), q, t)
+    b = query.run_query(model, query.ORI_TO_POS, np.zeros(3), -q, t)
+    np.testing.assert_allclose(a.mean["position"], b.mean["position"], atol=1e-12)
+    np.testing.assert_allclose(a.cov_position, b.cov_position, atol=1e-14)
+    assert a.log_density == pytest.approx(b.log_density)
+    assert "1σ length" in query.readout(a)
+
+
+def test_time_and_density_modes(fitted):
+    data, model = fitted
+    res = query.run_query(model, query.TIME_TO_POSE, np.zeros(3), np.array([1.0, 0, 0, 0]), 0.25)
+    direct = model.regress({"time": 0.25}, output=["position", "orientation"])
+    np.testing.assert_allclose(res.mean["position"], direct["position"])
+    np.testing.assert_allclose(res.draw_wxyz, direct["orientation"])
+    p, q, t = data.positions[5], data.quaternions[5], data.time[5]
+    dens = query.run_query(model, query.DENSITY, p, q, t)
+    X = np.concatenate([[t], p, q])[None]
+    assert dens.log_density == pytest.approx(model.score_samples(X)[0])
+    np.testing.assert_allclose(dens.responsibilities, model.predict_proba(X)[0])
+    doc = json.loads(dens.to_json())
+    assert doc["format"] == "qgmm-query" and doc["outputs"] == {}
+    doc = json.loads(res.to_json())
+    assert len(doc["outputs"]["orientation"]) == 4 and len(doc["covariance"]) == 6
