@@ -173,7 +173,9 @@ class PoseData:
         ``space`` variables must be among ``time`` (1), ``position`` (3) and
         ``orientation`` (quaternion).
         """
-        X = space.validate(X, what=name or "X")
+        space.validate(X, what=name or "X")  # shapes, finite values, non-zero quaternions
+        X = np.asarray(X, dtype=np.float64)
+        X = X[None, :] if X.ndim == 1 else X
         parts: dict[str, Any] = {}
         keys = {"time": ("time", 1), "position": ("positions", 3),
                 "orientation": ("quaternions", "quaternion")}
@@ -259,7 +261,7 @@ def _finish(data: PoseData, where: Callable[[int], str], source: str,
             wrong = np.flatnonzero(as_int != arr)
             if wrong.size:
                 raise ValueError(f"{source}, {where(int(wrong[0]))}: demo label "
-                                 f"{arr[wrong[0]]!r} is not an integer")
+                                 f"{arr[wrong[0]].item()!r} is not an integer")
             arr = as_int
         if key == "quaternions":
             arr = _unit_canonical(arr, source, where)

@@ -1,0 +1,350 @@
+"""The ``qgmm`` command line: fit, inspect and sample models from the shell.
+
+    qgmm fit DATA --components K [--space time,position,orientation] --out model.json
+    qgmm info model.json
+    qgmm sample model.json N --out poses.csv
+    qgmm reachable robot.urdf N --out samples.npz [--link LINK]
+
+``DATA`` is any pose file :func:`qgmm.data.load_poses` reads (CSV, TUM, NPZ)
+or the name of a bundled dataset (``demos``, ``full_turn``, ``panda_reachable``).
+Progress goes to standard error (one line per EM iteration), results to
+standard output. Bad arguments or unreadable files print one line
+``qgmm: error: ...`` and exit with status 2. Ctrl-C during ``fit`` stops after
+the current EM iteration and saves the model reached so far (marked as not
+converged); a second Ctrl-C aborts without saving (status 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+_POSE_VARIABLES = {"time": 1, "position": 3, "orientation": "quaternion"}
+
+
+class UsageError(Exception):
+    """A problem with the command line or its files: one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of usage + message
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="qgmm", description="Gaussian mixture models over positions and "
+                "orientations (unit quaternions).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    f = sub.add_parser("fit", help="fit a QGMM to a pose file",
+                       description="Fit a QGMM to a pose file by EM.")
+    f.add_argument("data", help="pose file (CSV, TUM or NPZ) or a bundled dataset name")
+    f.add_argument("--components", "-k", type=_positive_int, required=True, metavar="K",
+                   help="number of mixture components")
+    f.add_argument("--space", default=None, metavar="VARS",
+                   help="comma-separated variables among time, position, orientation, in "
+                        "column order (default: all the file has)")
+    f.add_argument("--out", "-o", required=True, help="model file to write (JSON)")
+    f.add_argument("--format", choices=("csv", "tum", "npz"), default=None,
+                   help="pose file format (default: from extension and content)")
+    f.add_argument("--covariance", choices=("full", "diag"), default="full")
+    f.add_argument("--max-iter", type=_positive_int, default=200)
+    f.add_argument("--tol", type=_nonnegative_float, default=1e-4,
+                   help="stop when the mean log-likelihood changes by less (default 1e-4)")
+    f.add_argument("--reg-covar", type=_nonnegative_float, default=1e-6)
+    f.add_argument("--n-init", type=_positive_int, default=1)
+    f.add_argument("--init", choices=("kmeans++", "random", "random_from_data"),
+                   default="kmeans++")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+    i = sub.add_parser("info", help="summarise a model file",
+                       description="Print the space, weights and means of a model.")
+    i.add_argument("model")
+
+    s = sub.add_parser("sample", help="draw samples from a model",
+                       description="Draw N samples from a model and write them as a pose file.")
+    s.add_argument("model")
+    s.add_argument("n", type=_positive_int, metavar="N")
+    s.add_argument("--out", "-o", required=True,
+                   help="output file: .csv, .tum or .npz (pose variables), else .csv")
+    s.add_argument("--seed", type=int, default=None)
+
+    r = sub.add_parser("reachable", help="sample the reachable space of a URDF robot",
+                       description="Poses of a link at N joint vectors drawn uniformly "
+                                   "within the joint limits.")
+    r.add_argument("urdf", help="URDF file, or 'panda' for the bundled arm")
+    r.add_argument("n", type=_positive_int, metavar="N")
+    r.add_argument("--out", "-o", required=True, help="output pose file (.npz, .csv)")
+    r.add_argument("--link", default=None, help="link (default: the robot's default link)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--quiet", "-q", action="store_true")
+    return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
+    return value
+
+
+def _err(*parts: object) -> None:
+    print(*parts, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------- commands
+def _resolve_data(name: str) -> Path:
+    path = Path(name)
+    if path.exists():
+        return path
+    from .assets import asset_root
+
+    try:
+        root = asset_root()
+    except FileNotFoundError:
+        return path
+    for candidate in sorted((root / "datasets").glob(f"{name}.*")):
+        return candidate
+    return path
+
+
+def _space_from(arg: str | None, data):
+    from .space import Space
+
+    if arg is None:
+        return data.space()
+    names = [n.strip() for n in arg.split(",") if n.strip()]
+    unknown = [n for n in names if n not in _POSE_VARIABLES]
+    if not names or unknown:
+        raise UsageError(f"--space: expected names among {', '.join(_POSE_VARIABLES)}, "
+                         f"got {arg!r}")
+    if len(set(names)) != len(names):
+        raise UsageError(f"--space: a variable is repeated in {arg!r}")
+    return Space(**{n: _POSE_VARIABLES[n] for n in names})
+
+
+def _cmd_fit(args) -> int:
+    from .data import load_poses
+    from .mixture import QGMM, ConvergenceWarning
+
+    path = _resolve_data(args.data)
+    t0 = time.perf_counter()
+    data = load_poses(path, format=args.format)
+    space = _space_from(args.space, data)
+    X = data.to_array(space)
+    if X.shape[0] < args.components:
+        raise UsageError(f"{path}: {X.shape[0]} samples, fewer than --components "
+                         f"{args.components}")
+    if not args.quiet:
+        _err(f"loaded {path}: {X.shape[0]} samples of {space} in "
+             f"{time.perf_counter() - t0:.1f} s")
+    model = QGMM(space, args.components, covariance_type=args.covariance,
+                 reg_covar=args.reg_covar, tol=args.tol, max_iter=args.max_iter,
+                 n_init=args.n_init, init_params=args.init, random_state=args.seed)
+
+    state = {"stop": False, "last": time.perf_counter(), "previous": None}
+
+    def on_sigint(signum, frame):
+        if state["stop"]:
+            raise KeyboardInterrupt
+        state["stop"] = True
+        _err("qgmm: interrupted: stopping after this EM iteration (Ctrl-C again to abort)")
+
+    def progress(p) -> bool:
+        now = time.perf_counter()
+        if not args.quiet:
+            change = "" if state["previous"] is None or p.iteration == 1 \
+                else f"  change {p.log_likelihood - state['previous']:+.3e}"
+            restart = f"init {p.init}  " if args.n_init > 1 else ""
+            _err(f"{restart}iteration {p.iteration:4d}  mean log-likelihood "
+                 f"{p.log_likelihood: .6f}{change}  ({now - state['last']:.2f} s)")
+        state["last"], state["previous"] = now, p.log_likelihood
+        return state["stop"]
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    t_fit = time.perf_counter()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model.fit(X, callback=progress)
+    except KeyboardInterrupt:
+        _err("qgmm: aborted; no model written")
+        return 130
+    finally:
+        signal.signal(signal.SIGINT, old)
+    for w in caught:
+        if issubclass(w.category, ConvergenceWarning) or issubclass(w.category, UserWarning):
+            _err(f"qgmm: warning: {w.message}")
+    model.save(args.out)
+    status = "interrupted" if state["stop"] else (
+        "converged" if model.converged_ else "not converged")
+    print(f"wrote {args.out}: K={model.n_components} over {space}, {model.n_iter_} iterations "
+          f"({status}) in {time.perf_counter() - t_fit:.1f} s, mean log-likelihood "
+          f"{model.lower_bound_:.6f}")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .io import load
+
+    model = load(args.model)
+    print(_summary(model, args.model))
+    return 0
+
+
+def _summary(model, source: str) -> str:
+    from . import quaternion as quat
+
+    space = model.space
+    lines = [f"{source}: QGMM over {space}",
+             f"  {model.n_components} components, {model.covariance_type} covariances "
+             f"({model.n_parameters()} parameters)"]
+    fit = f"  fit: {model.n_iter_} EM iterations, " + (
+        "converged" if model.converged_ else "not converged")
+    if np.isfinite(model.lower_bound_):
+        fit += f", mean log-likelihood {model.lower_bound_:.6f}"
+    lines.append(fit)
+    headers = ["k", "weight"]
+    for name in space.names:
+        if space.is_quaternion(name):
+            headers.append(f"{name} (angle deg about axis)")
+        elif space.dim(name) == 1:
+            headers.append(name)
+        elif name == "position" and space.dim(name) == 3:
+            headers.append("position (x, y, z)")
+        else:
+            headers.append(f"{name} ({space.dim(name)})")
+    rows = []
+    order = np.argsort(-model.weights_, kind="stable")
+    for k in order:
+        mean = model.means_[k]
+        cells = [str(k), f"{model.weights_[k]:.4f}"]
+        for name in space.names:
+            block = mean[space.columns(name)]
+            if space.is_quaternion(name):
+                rv = quat.to_rotvec(block)
+                angle = float(np.linalg.norm(rv))
+                axis = rv / angle if angle > 1e-12 else np.array([0.0, 0.0, 1.0])
+                cells.append(f"{np.degrees(angle):6.2f} about ({axis[0]:+.3f}, {axis[1]:+.3f}, "
+                             f"{axis[2]:+.3f})")
+            else:
+                cells.append(" ".join(f"{v:+.4g}" for v in block))
+        rows.append(cells)
+    widths = [max(len(h), *(len(r[c]) for r in rows)) for c, h in enumerate(headers)]
+    for cells in [headers, *rows]:
+        text = "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True))
+        lines.append(("  " + text).rstrip())
+    return "\n".join(lines)
+
+
+def _cmd_sample(args) -> int:
+    from .data import PoseData, save_poses
+    from .io import load
+
+    model = load(args.model)
+    X, _ = model.sample(args.n, random_state=args.seed)
+    out = Path(args.out)
+    space = model.space
+    pose_like = all(n in _POSE_VARIABLES and (
+        ("quaternion" if space.is_quaternion(n) else space.dim(n)) == _POSE_VARIABLES[n])
+        for n in space.names) and any(n in ("position", "orientation") for n in space.names)
+    if pose_like:
+        save_poses(out, PoseData.from_array(X, space, name=out.stem))
+    elif out.suffix.lower() == ".csv":
+        _write_generic_csv(out, X, space)
+    else:
+        raise UsageError(f"{out}: the model's variables {list(space.names)} are not pose "
+                         f"variables (time, position, orientation); write a .csv file")
+    print(f"wrote {out}: {args.n} samples of {space}")
+    return 0
+
+
+def _write_generic_csv(path: Path, X: np.ndarray, space) -> None:
+    header = ",".join(c.replace(",", ";") for c in space.column_names())
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(header + "\n")
+        fh.write("\n".join(",".join(map(repr, row)) for row in X.tolist()) + "\n")
+
+
+def _cmd_reachable(args) -> int:
+    from .assets import default_robot
+    from .data import save_poses
+    from .robot import Robot
+
+    path = default_robot() if args.urdf == "panda" else Path(args.urdf)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        robot = Robot.from_urdf(path, load_meshes=False)
+    for w in caught:
+        _err(f"qgmm: warning: {w.message}")
+    link = args.link or robot.default_link
+    if link not in robot.link_names:
+        raise UsageError(f"--link: unknown link {link!r}; {robot.name} has "
+                         f"{', '.join(robot.link_names)}")
+    t0 = time.perf_counter()
+    step = max(1, args.n // 20)
+    shown = {"next": step}
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and (done >= shown["next"] or done == total):
+            _err(f"{done}/{total} samples ({time.perf_counter() - t0:.1f} s)")
+            shown["next"] = done + step
+
+    try:
+        data = robot.sample_reachable(args.n, link=link, rng=args.seed, callback=progress)
+    except KeyboardInterrupt:
+        _err("qgmm: aborted; nothing written")
+        return 130
+    save_poses(args.out, data)
+    print(f"wrote {args.out}: {len(data)} poses of {robot.name}:{link} "
+          f"({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+_COMMANDS = {"fit": _cmd_fit, "info": _cmd_info, "sample": _cmd_sample,
+             "reachable": _cmd_reachable}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``qgmm`` console script; returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        return _COMMANDS[args.command](args)
+    except (UsageError, ValueError, FileNotFoundError) as exc:
+        message = " ".join(str(exc).split())  # one line
+        _err(f"qgmm: error: {message}")
+        return 2
+    except OSError as exc:
+        _err(f"qgmm: error: {exc.filename or ''}: {exc.strerror or exc}".replace(": :", ":"))
+        return 2
+    except KeyboardInterrupt:
+        _err("qgmm: interrupted")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""Batched forward kinematics against yourdfpy; reachable-space sampling; the bundled Panda."""
+
+import time
+import tracemalloc
+import warnings
+from importlib.metadata import distribution
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qgmm import quaternion as Q
+from qgmm.assets import default_robot
+from qgmm.robot import Robot
+
+TOL = 1e-9
+
+
+def erd(rel: str) -> Path:
+    """A URDF shipped by the example-robot-data package (a test dependency)."""
+    root = Path(str(distribution("example-robot-data").locate_file(
+        "cmeel.prefix/share/example-robot-data/robots")))
+    path = root / rel
+    assert path.is_file(), f"example-robot-data is installed but {path} is missing"
+    return path
+
+
+SYNTHETIC = """<?xml version="1.0"?>
+<robot name="synthetic">
+  <link name="base"/>
+  <link name="a"/><link name="b"/><link name="c"/><link name="d"/><link name="e"/>
+  <link name="f"/><link name="g"/><link name="h"/><link name="tool"/>
+  <joint name="slide" type="prismatic">
+    <parent link="base"/><child link="a"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.7 1.9"/>
+    <axis xyz="0.6 0.0 0.8"/>
+    <limit lower="-0.5" upper="0.25" effort="1" velocity="1"/>
+  </joint>
+  <joint name="spin" type="continuous">
+    <parent link="a"/><child link="b"/>
+    <origin xyz="0 0 0.4" rpy="1.2 0.1 -0.4"/>
+    <axis xyz="1 2 -2"/>
+  </joint>
+  <joint name="bend" type="revolute">
+    <parent link="b"/><child link="c"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-1.5" upper="2.0" effort="1" velocity="1"/>
+  </joint>
+  <joint name="bolt" type="fixed">
+    <parent link="c"/><child link="d"/>
+    <origin xyz="0.05 0.02 -0.01" rpy="0 0 2.5"/>
+  </joint>
+  <joint name="follow" type="revolute">
+    <parent link="d"/><child link="e"/>
+    <origin xyz="0 0.3 0" rpy="-0.5 0.2 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/>
+    <mimic joint="bend" multiplier="-1.7" offset="0.3"/>
+  </joint>
+  <joint name="finger" type="prismatic">
+    <parent link="e"/><child link="f"/>
+    <origin xyz="0.2 0 0" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.1" effort="1" velocity="1"/>
+    <mimic joint="slide" multiplier="0.5"/>
+  </joint>
+  <joint name="twist" type="revolute">
+    <parent link="e"/><child link="g"/>
+    <origin xyz="0 0 0.15" rpy="0.4 0.4 0.4"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/>
+  </joint>
+  <joint name="branch" type="revolute">
+    <parent link="a"/><child link="h"/>
+    <origin xyz="0.3 0 0" rpy="0 1.0 0"/>
+    <axis xyz="0 0 -1"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="tool_mount" type="fixed">
+    <parent link="g"/><child link="tool"/>
+    <origin xyz="0 0 0.07" rpy="3.0 0 0"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "synthetic.urdf"
+    path.write_text(SYNTHETIC)
+    return Robot.from_urdf(path)
+
+
+def assert_agrees_with_yourdfpy(robot, n=25, seed=0, links=None):
+    rng = np.random.default_rng(seed)
+    # beyond the limits too: fk does not clip, and neither does yourdfpy
+    lo, hi = robot.joint_limits[:, 0] - 0.5, robot.joint_limits[:, 1] + 0.5
+    qs = lo + (hi - lo) * rng.random((n, robot.n_joints))
+    links = links or [name for name in robot.link_names if robot._connected(name)]
+    ours = {link: robot.fk_matrices(qs, link) for link in links}
+    pos_quat = {link: robot.fk(qs, link) for link in links}
+    worst = 0.0
+    for i, q in enumerate(qs):
+        robot.urdf.update_cfg(q)
+        for link in links:
+            T = robot.urdf.get_transform(link)
+            worst = max(worst, np.abs(T - ours[link][i]).max())
+            p, quat = pos_quat[link][0][i], pos_quat[link][1][i]
+            assert np.abs(p - T[:3, 3]).max() < TOL
+            assert np.degrees(Q.angle(quat, Q.from_matrix(T[:3, :3]))) < 1e-7
+    assert worst < TOL, worst
+    return worst
+
+
+# --------------------------------------------------------- agreement
+def test_fk_agrees_with_yourdfpy_on_the_bundled_arm():
+    robot = Robot.from_urdf(default_robot())
+    assert robot.n_joints == 7
+    assert robot.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
+    assert robot.default_link == "panda_hand_tcp"
+    assert_agrees_with_yourdfpy(robot)
+
+
+def test_fk_agrees_with_yourdfpy_on_the_real_panda_with_prismatic_and_mimic_fingers():
+    robot = Robot.from_urdf(erd("panda_description/urdf/panda.urdf"), load_meshes=False)
+    # the second finger mimics the first: not in the joint vector
+    assert robot.joint_names[-1] == "panda_finger_joint1"
+    assert "panda_finger_joint2" not in robot.joint_names and robot.n_joints == 8
+    assert robot.urdf.joint_map["panda_finger_joint2"].mimic is not None
+    assert robot.default_link == "panda_hand_tcp"
+    assert_agrees_with_yourdfpy(robot, links=["panda_leftfinger", "panda_rightfinger",
+                                               "panda_hand_tcp", "panda_link4"])
+
+
+def test_fk_agrees_with_yourdfpy_on_ur5():
+    robot = Robot.from_urdf(erd("ur_description/urdf/ur5_robot.urdf"), load_meshes=False)
+    assert robot.n_joints == 6
+    assert_agrees_with_yourdfpy(robot)
+
+
+def test_fk_agrees_with_yourdfpy_on_every_joint_kind(synthetic):
+    robot = synthetic
+    assert robot.joint_names == ["slide", "spin", "bend", "twist", "branch"]
+    assert np.array_equal(robot.joint_limits[1], [-np.pi, np.pi])  # continuous
+    assert np.array_equal(robot.joint_limits[0], [-0.5, 0.25])
+    assert robot.default_link == "tool"
+    assert_agrees_with_yourdfpy(robot, n=40)
+
+
+def test_mimic_and_prismatic_by_hand(synthetic):
+    """Independent of yourdfpy: a mimic joint moves with its leader, a prismatic one slides."""
+    robot = synthetic
+    q = np.zeros(robot.n_joints)
+    q[robot.joint_names.index("bend")] = 0.4
+    T_d = robot.fk_matrices(q, "d")
+    T_e = robot.fk_matrices(q, "e")
+    angle = -1.7 * 0.4 + 0.3
+    c, s = np.cos(angle), np.sin(angle)
+    origin = np.eye(4)
+    origin[:3, :3] = Q.to_matrix(Q.multiply(Q.multiply(Q.from_rotvec([0, 0, 0.0]),
+                                                        Q.from_rotvec([0, 0.2, 0])),
+                                             Q.from_rotvec([-0.5, 0, 0])))
+    origin[:3, 3] = [0, 0.3, 0]
+    Rz = np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    assert np.allclose(T_e, T_d @ origin @ Rz, rtol=0, atol=1e-12)
+    # slide 0.2 along (0.6, 0, 0.8) in the joint frame: the position moves by exactly that
+    q2 = q.copy()
+    q2[0] = 0.2
+    p0, _ = robot.fk(q, "a")
+    p1, _ = robot.fk(q2, "a")
+    R_origin = robot.fk_matrices(q, "a")[:3, :3]
+    assert np.allclose(p1 - p0, R_origin @ (0.2 * np.array([0.6, 0, 0.8])), atol=1e-15)
+
+
+def test_bundled_arm_matches_the_real_panda_flange_and_tcp():
+    ours = Robot.from_urdf(default_robot(), load_meshes=False)
+    real = Robot.from_urdf(erd("panda_description/urdf/panda.urdf"), load_meshes=False)
+    qs = ours.random_configurations(2000, rng=7)
+    q_real = np.column_stack([qs, np.zeros(len(qs))])  # fingers closed
+    assert np.array_equal(ours.joint_limits, real.joint_limits[:7])
+    for link in ("panda_link8", "panda_hand", "panda_hand_tcp"):
+        T_ours = ours.fk_matrices(qs, link)
+        T_real = real.fk_matrices(q_real, link)
+        assert np.abs(T_ours - T_real).max() < TOL, link
+    # the published "ready" pose: TCP 0.307 m ahead, 0.487 m up, pointing down
+    ready = np.array([0, -np.pi / 4, 0, -3 * np.pi / 4, 0, np.pi / 2, np.pi / 4])
+    p, q = ours.fk(ready)
+    assert np.allclose(p, [0.30689, 0.0, 0.48688], atol=1e-5)
+    assert np.degrees(Q.angle(q, [0.0, 1.0, 0.0, 0.0])) < 1e-6
+
+
+# ------------------------------------------------------------ the API
+def test_fk_shapes_and_errors(synthetic):
+    robot = synthetic
+    q = robot.random_configurations(5, rng=1)
+    p, quat = robot.fk(q)
+    assert p.shape == (5, 3) and quat.shape == (5, 4)
+    assert np.allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-15)
+    assert np.all(quat[:, 0] >= 0)
+    p1, q1 = robot.fk(q[2])
+    assert p1.shape == (3,) and q1.shape == (4,)
+    assert np.array_equal(p1, p[2]) and np.array_equal(q1, quat[2])
+    # chunking does not change the result
+    p_small, q_small = robot.fk(q, chunk_size=2)
+    assert np.array_equal(p_small, p) and np.array_equal(q_small, quat)
+    # the root link is the identity
+    p_root, q_root = robot.fk(q, "base")
+    assert np.array_equal(p_root, np.zeros((5, 3)))
+    assert np.array_equal(q_root, np.tile([1.0, 0, 0, 0], (5, 1)))
+    with pytest.raises(ValueError, match=r"shape \(N, 5\)"):
+        robot.fk(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="unknown link 'nope'"):
+        robot.fk(q, "nope")
+    bad = q.copy()
+    bad[3, 2] = np.nan
+    with pytest.raises(ValueError, match="joint vector 3: bend is nan"):
+        robot.fk(bad)
+    poses = robot.link_poses(q[0])
+    assert set(poses) == set(robot.link_names)
+
+
+def test_bad_urdf_files(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        Robot.from_urdf(tmp_path / "none.urdf")
+    (tmp_path / "junk.urdf").write_text("this is not xml <<<")
+    with pytest.raises(ValueError, match="junk.urdf"):
+        Robot.from_urdf(tmp_path / "junk.urdf")
+    (tmp_path / "limits.urdf").write_text(
+        '<robot name="r"><link name="a"/><link name="b"/>'
+        '<joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+        '<axis xyz="0 0 1"/><limit lower="1" upper="-1" effort="1" velocity="1"/></joint>'
+        '</robot>')
+    with pytest.raises(ValueError, match="joint 'j' has limits lower=1.0, upper=-1.0"):
+        Robot.from_urdf(tmp_path / "limits.urdf")
+
+
+def test_missing_meshes_warn_but_kinematics_work(tmp_path):
+    text = SYNTHETIC.replace(
+        '<link name="c"/>',
+        '<link name="c"><visual><geometry><mesh filename="package://gone/meshes/c.stl"/>'
+        '</geometry></visual></link>')
+    path = tmp_path / "meshless.urdf"
+    path.write_text(text)
+    with pytest.warns(UserWarning, match="1 of 1 mesh files not found"):
+        robot = Robot.from_urdf(path)
+    assert_agrees_with_yourdfpy(robot, n=5)
+
+
+def test_real_meshes_load_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        robot = Robot.from_urdf(erd("ur_description/urdf/ur5_robot.urdf"), load_meshes=True)
+    assert len(robot.urdf.scene.geometry) > 0
+
+
+# ------------------------------------------------------------ sampling
+def test_sample_reachable(synthetic):
+    robot = Robot.from_urdf(default_robot(), load_meshes=False)
+    data = robot.sample_reachable(5000, rng=3, chunk_size=1000)
+    assert len(data) == 5000 and data.joints.shape == (5000, 7)
+    lo, hi = robot.joint_limits.T
+    assert np.all(data.joints >= lo) and np.all(data.joints <= hi)
+    # uniform within the limits: the mean of each joint is near the middle
+    se = (hi - lo) / np.sqrt(12 * 5000)
+    assert np.all(np.abs(data.joints.mean(axis=0) - (lo + hi) / 2) < 5 * se)
+    p, q = robot.fk(data.joints)
+    assert np.array_equal(p, data.positions) and np.array_equal(q, data.quaternions)
+    # the same seed gives the same samples whatever the chunk size
+    again = robot.sample_reachable(5000, rng=3, chunk_size=777)
+    assert np.array_equal(again.joints, data.joints)
+    assert np.array_equal(again.positions, data.positions)
+    # the Panda's TCP stays within its published reach (0.855 m + hand from the shoulder)
+    shoulder = np.array([0, 0, 0.333])
+    assert np.linalg.norm(data.positions - shoulder, axis=1).max() < 0.316 + 0.384 + 0.0825 \
+        + 0.088 + 0.107 + 0.1034 + 0.01
+    assert data.space().names == ("position", "orientation")
+
+
+def test_sample_reachable_progress_and_cancel():
+    robot = Robot.from_urdf(default_robot(), load_meshes=False)
+    seen = []
+    data = robot.sample_reachable(1000, rng=0, chunk_size=300,
+                                  callback=lambda done, total: seen.append((done, total)))
+    assert seen == [(300, 1000), (600, 1000), (900, 1000), (1000, 1000)]
+    assert len(data) == 1000
+    partial = robot.sample_reachable(1000, rng=0, chunk_size=300,
+                                     callback=lambda done, total: done >= 600)
+    assert len(partial) == 600
+    assert np.array_equal(partial.joints, data.joints[:600])
+    with pytest.raises(ValueError, match="positive integer"):
+        robot.sample_reachable(0)
+
+
+def test_sampling_speed_memory_and_speedup_over_yourdfpy():
+    robot = Robot.from_urdf(default_robot(), load_meshes=False)
+    # 10^6 samples in a few seconds
+    start = time.perf_counter()
+    data = robot.sample_reachable(1_000_000, rng=0)
+    elapsed = time.perf_counter() - start
+    assert len(data) == 1_000_000
+    assert elapsed < 8.0, elapsed
+    del data
+    # memory beyond the output arrays stays bounded (chunked): measured at 3e5
+    n = 300_000
+    tracemalloc.start()
+    data = robot.sample_reachable(n, rng=0)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    output = data.positions.nbytes + data.quaternions.nbytes + data.joints.nbytes
+    assert peak - output < 80e6, (peak - output) / 1e6
+    # at least 100x faster per sample than yourdfpy's update_cfg + get_transform
+    qs = robot.random_configurations(200, rng=1)
+    start = time.perf_counter()
+    for q in qs:
+        robot.urdf.update_cfg(q)
+        robot.urdf.get_transform(robot.default_link)
+    per_yourdfpy = (time.perf_counter() - start) / len(qs)
+    many = robot.random_configurations(100_000, rng=2)
+    start = time.perf_counter()
+    robot.fk(many)
+    per_ours = (time.perf_counter() - start) / len(many)
+    assert per_yourdfpy / per_ours > 100, per_yourdfpy / per_ours
