@@ -93,6 +93,21 @@ def log_density(Z: Array, prec_chol: Array, covariance_type: str, log_det: Array
     return -0.5 * (D * LOG_2PI + maha) + log_det[:, None]
 
 
+def log_density_stack(Z: Array, prec_chol: Array, covariance_type: str, log_det: Array) -> Array:
+    """Log densities ``(K, n)`` of component-major tangent vectors ``Z (K, D, n)``."""
+    D = Z.shape[1]
+    if covariance_type == "diag":
+        Y = Z * prec_chol[:, :, None]
+    else:
+        Y = np.matmul(np.swapaxes(prec_chol, 1, 2), Z)  # U_kᵀ z
+    Y *= Y
+    maha = np.sum(Y, axis=1)
+    maha += D * LOG_2PI
+    maha *= -0.5
+    maha += log_det[:, None]
+    return maha
+
+
 def covariance_from_precision_cholesky(prec_chol: Array, covariance_type: str) -> Array:
     if covariance_type == "diag":
         return 1.0 / prec_chol**2

@@ -34,7 +34,7 @@ from scipy.special import logsumexp
 from . import gaussian
 from . import quaternion as quat
 from .space import Space
-from .tangent import exp_at, log_at_means
+from .tangent import Charts, exp_at
 
 __all__ = ["QGMM", "FitProgress", "ConvergenceWarning", "DegenerateComponentWarning"]
 
@@ -312,15 +312,17 @@ class QGMM:
         stats = _MomentStats(space, K)
         ll_sum = 0.0
         worst = _WorstSamples(K)
+        charts = Charts(space, means)
         for sl in self._chunks(N):
-            Z = log_at_means(space, means, X[sl])
-            log_p = gaussian.log_density(Z, prec, self.covariance_type, log_det) + log_pi[:, None]
-            log_norm = logsumexp(log_p, axis=0)
-            r = np.exp(log_p - log_norm)
+            XT = np.ascontiguousarray(X[sl].T)
+            Z = charts.tangent(XT)
+            r = gaussian.log_density_stack(Z, prec, self.covariance_type, log_det)
+            r += log_pi[:, None]
+            log_norm = _normalize_log_in_place(r)  # r becomes the responsibilities
             resp[:, sl] = r
             w = weights[sl]
             ll_sum += float(w @ log_norm)
-            stats.add_first(X[sl], r * w)
+            stats.add_first(XT, r * w)
             worst.add(log_norm, sl.start)
         total = float(weights.sum())
         new_pi, new_means, dead = stats.means(total)
@@ -335,13 +337,15 @@ class QGMM:
         space, K, D = self.space, self.n_components, self.space.tangent_dim
         diag = self.covariance_type == "diag"
         second = np.zeros((K, D) if diag else (K, D, D))
+        charts = Charts(space, means)
         for sl in self._chunks(X.shape[0]):
-            Z = log_at_means(space, means, X[sl])
+            Z = charts.tangent(np.ascontiguousarray(X[sl].T))  # (K, D, n)
             rw = resp[:, sl] * weights[sl]
+            weighted = Z * rw[:, None, :]
             if diag:
-                second += np.einsum("kn,knd,knd->kd", rw, Z, Z)
+                second += np.einsum("kdn,kdn->kd", weighted, Z)
             else:
-                second += np.matmul(np.swapaxes(Z * rw[:, :, None], 1, 2), Z)
+                second += np.matmul(weighted, np.swapaxes(Z, 1, 2))
         safe_nk = np.maximum(nk, 1e-300)
         if diag:
             return second / safe_nk[:, None] + self.reg_covar
@@ -351,10 +355,11 @@ class QGMM:
         space = self.space
         first = np.zeros((self.n_components, space.tangent_dim))
         nk = np.zeros(self.n_components)
+        charts = Charts(space, means)
         for sl in self._chunks(X.shape[0]):
-            Z = log_at_means(space, means, X[sl])
+            Z = charts.tangent(np.ascontiguousarray(X[sl].T))
             rw = resp[:, sl] * weights[sl]
-            first += np.einsum("kn,knd->kd", rw, Z)
+            first += np.einsum("kn,kdn->kd", rw, Z)
             nk += rw.sum(axis=1)
         step = first / np.maximum(nk, 1e-300)[:, None]
         step[dead] = 0.0
@@ -390,15 +395,17 @@ class QGMM:
         return total / float(weights.sum())
 
     def _log_norm(self, X, pi, means, prec) -> Array:
-        return logsumexp(self._log_joint(X, pi, means, prec), axis=0)
+        return _normalize_log_in_place(self._log_joint(X, pi, means, prec))
 
     def _log_joint(self, X, pi, means, prec) -> Array:
         """``(K, n)`` values ``log pi_k + log N(z_k(x); 0, Σ_k)``."""
         log_det = gaussian.log_det_precision(prec, self.covariance_type)
-        Z = log_at_means(self.space, means, X)
+        Z = Charts(self.space, means).tangent(np.ascontiguousarray(X.T))
         with np.errstate(divide="ignore"):
             log_pi = np.log(pi)
-        return gaussian.log_density(Z, prec, self.covariance_type, log_det) + log_pi[:, None]
+        out = gaussian.log_density_stack(Z, prec, self.covariance_type, log_det)
+        out += log_pi[:, None]
+        return out
 
     # ------------------------------------------------------ initialisation
     def _initialize(self, X, weights, rng, init_labels):
@@ -442,7 +449,7 @@ class QGMM:
         """M-step from given responsibilities ``(K, N)``; empty components get the data spread."""
         stats = _MomentStats(self.space, self.n_components)
         for sl in self._chunks(X.shape[0]):
-            stats.add_first(X[sl], resp[:, sl] * weights[sl])
+            stats.add_first(np.ascontiguousarray(X[sl].T), resp[:, sl] * weights[sl])
         pi, fitted_means, dead = stats.means(float(weights.sum()))
         means = fitted_means if means is None else means
         covs = self._covariances(X, weights, resp, means, stats.nk)
@@ -549,7 +556,8 @@ class QGMM:
         return out
 
     # ----------------------------------------------------------- regression
-    def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str]):
+    def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
+                covariance: bool = True):
         """Gaussian mixture regression: the distribution of ``output`` given ``inputs``.
 
         Parameters
@@ -563,12 +571,13 @@ class QGMM:
         :class:`qgmm.regression.Regression` with ``mean (M, a_out)`` (canonical
         quaternions), ``covariance (M, t_out, t_out)`` in the tangent space at
         the mean (world-frame rotation vectors for quaternions) and
-        ``responsibilities (M, K)``.
+        ``responsibilities (M, K)``. ``covariance=False`` skips the covariance
+        (it is then ``None``) for speed.
         """
         from .regression import regress
 
         self._check_fitted()
-        return regress(self, inputs, output)
+        return regress(self, inputs, output, covariance)
 
     # ------------------------------------------------------------------ io
     def save(self, path) -> None:
@@ -584,6 +593,19 @@ class QGMM:
 
 
 # ---------------------------------------------------------------- helpers
+def _normalize_log_in_place(log_p: Array) -> Array:
+    """Turn ``(K, n)`` log joint values into responsibilities in place; return
+    the ``(n,)`` log-sum-exp (log-likelihood of each sample)."""
+    top = np.max(log_p, axis=0)
+    top = np.where(np.isfinite(top), top, 0.0)
+    log_p -= top
+    np.exp(log_p, out=log_p)
+    total = np.sum(log_p, axis=0)
+    log_p /= total
+    with np.errstate(divide="ignore"):
+        return np.log(total) + top
+
+
 def _check_int(name: str, value, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -604,25 +626,48 @@ def _check_sample_weight(sample_weight, N: int) -> Array:
     return w
 
 
+_PAIRS = np.triu_indices(4)  # the 10 distinct entries of a symmetric 4x4 matrix
+
+
 class _MomentStats:
     """First-pass sufficient statistics summed over chunks: ``N_k``, Euclidean
-    sums and Markley scatter matrices."""
+    sums and Markley scatter matrices ``Σ r q qᵀ``.
+
+    All of them are one matrix product per chunk, ``rw @ F``, with the feature
+    rows ``F = [1, e, q_i q_j (i <= j), ...]``.
+    """
 
     def __init__(self, space: Space, K: int) -> None:
         self.space = space
+        self.K = K
         self.nk = np.zeros(K)
         self.sums = np.zeros((K, space.ambient_dim))
         self.scatter = {n: np.zeros((K, 4, 4)) for n in space.quaternion_names}
 
-    def add_first(self, X: Array, rw: Array) -> None:
-        """``rw`` (K, n): responsibilities times sample weights for chunk ``X`` (n, a)."""
-        self.nk += rw.sum(axis=1)
-        for name in self.space.euclidean_names:
-            c = self.space.columns(name)
-            self.sums[:, c] += rw @ X[:, c]
-        for name, scatter in self.scatter.items():
-            q = X[:, self.space.columns(name)]
-            scatter += np.matmul(np.swapaxes(rw[:, :, None] * q[None], 1, 2), q)
+    def add_first(self, XT: Array, rw: Array) -> None:
+        """``rw`` (K, n): responsibilities times sample weights for the transposed chunk
+        ``XT`` (a, n)."""
+        space = self.space
+        rows = [np.ones((1, XT.shape[1]))]
+        for name in space.euclidean_names:
+            rows.append(XT[space.columns(name)])
+        for name in space.quaternion_names:
+            q = XT[space.columns(name)]
+            rows.append(q[_PAIRS[0]] * q[_PAIRS[1]])
+        F = np.concatenate(rows, axis=0)  # (f, n)
+        moments = rw @ F.T  # (K, f)
+        self.nk += moments[:, 0]
+        col = 1
+        for name in space.euclidean_names:
+            c = space.columns(name)
+            d = c.stop - c.start
+            self.sums[:, c] += moments[:, col:col + d]
+            col += d
+        for scatter in self.scatter.values():
+            upper = moments[:, col:col + 10]
+            scatter[:, _PAIRS[0], _PAIRS[1]] += upper
+            scatter[:, _PAIRS[1], _PAIRS[0]] = scatter[:, _PAIRS[0], _PAIRS[1]]
+            col += 10
 
     def means(self, total: float) -> tuple[Array, Array, NDArray[np.bool_]]:
         """Weights, means and the mask of components too empty to estimate."""
@@ -709,7 +754,7 @@ def _kmeans(space: Space, X: Array, weights: Array, K: int, distance: _JointDist
         resp = np.zeros((K, N))
         resp[labels, np.arange(N)] = weights
         stats = _MomentStats(space, K)
-        stats.add_first(X, resp)
+        stats.add_first(np.ascontiguousarray(X.T), resp)
         _, new_centers, dead = stats.means(float(weights.sum()))
         new_centers[dead] = centers[dead]
         centers = new_centers

@@ -90,6 +90,9 @@ def canonical(q: ArrayLike) -> Array:
     Shape ``(..., 4) -> (..., 4)``; the rotation is unchanged.
     """
     q = _as_quat(q)
+    w = q[..., :1]
+    if np.all(w != 0.0):  # the common case: the sign of w decides
+        return np.where(w < 0.0, -q, q)
     first_nonzero = np.argmax(q != 0.0, axis=-1)
     lead = np.take_along_axis(q, first_nonzero[..., None], axis=-1)
     return np.where(lead < 0.0, -q, q)

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import gaussian
 from . import quaternion as quat
 from .space import Space
-from .tangent import exp_at, log_at_means, log_from
+from .tangent import Charts, rotvec_into
 
 Array = NDArray[np.float64]
 
@@ -46,7 +46,8 @@ class Regression:
     mean : (M, a_out) predicted outputs (canonical quaternions, scalar first),
         or (a_out,) for a single unbatched query.
     covariance : (M, t_out, t_out) covariance in the tangent space at ``mean``
-        (world-frame rotation vectors, rad², for quaternion outputs).
+        (world-frame rotation vectors, rad², for quaternion outputs), or ``None``
+        when ``regress(..., covariance=False)``.
     responsibilities : (M, K) weight of each component for each query.
     log_density : (M,) log density of the inputs under the model's marginal
         over the input variables (low values: the query is far from the data).
@@ -54,7 +55,7 @@ class Regression:
     """
 
     mean: Array
-    covariance: Array
+    covariance: Array | None
     responsibilities: Array
     log_density: Array
     output_space: Space
@@ -65,16 +66,32 @@ class Regression:
 
 
 @dataclass(frozen=True)
+class _Block:
+    """One output variable: its ambient and tangent offsets, and per-component data."""
+
+    is_quat: bool
+    a: int  # ambient offset in the output columns
+    t: int  # tangent offset in the output tangent
+    d: int  # ambient width (4 for a quaternion)
+    base: Array  # (K, d, 1) Euclidean means, or (K, 4, 4) right-multiplication W(mu_k)
+
+
+@dataclass(frozen=True)
 class _Conditioner:
+    """Everything about one (inputs -> outputs) split that does not depend on the query."""
+
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
+    out_space: Space
     log_pi: Array  # (K,)
-    means_in: Array  # (K, a_in)
-    means_out: Array  # (K, a_out)
-    prec_in: Array  # (K, t_in, t_in) precision Cholesky of Σ_II
+    charts_in: Charts  # tangent charts at the input means
+    prec_in_t: Array  # (K, t_in, t_in) transposed precision Cholesky of Σ_II
     log_det_in: Array  # (K,)
-    gain_t: Array  # (K, t_in, t_out): (Σ_OI Σ_II⁻¹)ᵀ
+    gain: Array  # (K, t_out, t_in) = Σ_OI Σ_II⁻¹
     cond_cov: Array  # (K, t_out, t_out)
+    blocks: tuple[_Block, ...]
+    a_out: int
+    t_out: int
 
 
 def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _Conditioner:
@@ -94,11 +111,22 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     prec = gaussian.precision_cholesky(s_ii, "full")
     with np.errstate(divide="ignore"):
         log_pi = np.log(model.weights_)
+    means_out = model.means_[:, space.ambient_index(outputs)]
+    blocks, a, t = [], 0, 0
+    for n in outputs:
+        if space.is_quaternion(n):
+            w = quat.right_matrix(means_out[:, a:a + 4])  # exp(u/2) ⊗ mu_k = W(mu_k) exp(u/2)
+            blocks.append(_Block(True, a, t, 4, w))
+            a, t = a + 4, t + 3
+        else:
+            d = space.dim(n)
+            blocks.append(_Block(False, a, t, d, means_out[:, a:a + d, None].copy()))
+            a, t = a + d, t + d
     result = _Conditioner(
-        inputs, outputs, log_pi,
-        model.means_[:, space.ambient_index(inputs)],
-        model.means_[:, space.ambient_index(outputs)],
-        prec, gaussian.log_det_precision(prec, "full"), gain_t, cond,
+        inputs, outputs, space.subspace(outputs), log_pi,
+        Charts(space, model.means_[:, space.ambient_index(inputs)], inputs),
+        np.ascontiguousarray(np.swapaxes(prec, 1, 2)), gaussian.log_det_precision(prec, "full"),
+        np.ascontiguousarray(np.swapaxes(gain_t, 1, 2)), cond, tuple(blocks), a, t,
     )
     if len(cache) > 32:
         cache.clear()
@@ -106,8 +134,13 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     return result
 
 
-def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str]) -> Regression:
-    """Condition a fitted ``QGMM`` on ``inputs`` and predict ``output`` (see module docs)."""
+def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
+            covariance: bool = True) -> Regression:
+    """Condition a fitted ``QGMM`` on ``inputs`` and predict ``output`` (see module docs).
+
+    ``covariance=False`` skips the covariance (``Regression.covariance`` is then
+    ``None``), about twice as fast for large batches.
+    """
     space: Space = model.space
     if not isinstance(inputs, Mapping) or not inputs:
         raise ValueError("inputs must be a non-empty dict {variable name: values}")
@@ -124,99 +157,139 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str])
     X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
                        names=in_names, what="inputs")
     cond = _conditioner(model, in_names, out_names)
-    out_space = space.subspace(out_names)
-    parts = [_regress_chunk(space, cond, X[s:s + QUERY_CHUNK])
+    parts = [_regress_chunk(cond, X[s:s + QUERY_CHUNK], covariance)
              for s in range(0, X.shape[0], QUERY_CHUNK)]
-    mean, cov, resp, logd = (np.concatenate(p) for p in zip(*parts, strict=True))
+    if len(parts) == 1:
+        mean, cov, resp, logd = parts[0]
+    else:
+        mean, cov, resp, logd = (None if p[0] is None else np.concatenate(p)
+                                 for p in zip(*parts, strict=True))
     if single:
-        mean, cov, resp, logd = mean[0], cov[0], resp[0], logd[0]
-    return Regression(mean, cov, resp, logd, out_space)
+        mean, resp, logd = mean[0], resp[0], logd[0]
+        cov = None if cov is None else cov[0]
+    return Regression(mean, cov, resp, logd, cond.out_space)
 
 
-def _regress_chunk(space: Space, c: _Conditioner, X: Array):
-    Z = log_at_means(space, c.means_in, X, c.inputs)  # (K, M, t_in)
-    log_joint = gaussian.log_density(Z, c.prec_in, "full", c.log_det_in) + c.log_pi[:, None]
+def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
+    """One batch of queries ``X (M, a_in)``; all intermediates are component-major."""
+    Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, M)
+    Y = np.matmul(c.prec_in_t, Z)
+    Y *= Y
+    log_joint = -0.5 * (Y.sum(axis=1) + Z.shape[1] * gaussian.LOG_2PI)
+    log_joint += (c.log_det_in + c.log_pi)[:, None]
     top = np.max(log_joint, axis=0)
-    h = np.exp(log_joint - top)
+    h = np.exp(log_joint - top)  # (K, M)
     total = h.sum(axis=0)
     h /= total
     log_density = top + np.log(total)
-    U = np.matmul(Z, c.gain_t)  # (K, M, t_out)
-    Y = exp_at(space, c.means_out[:, None, :], U, c.outputs)  # (K, M, a_out)
-    blend = _blend(space, c.outputs, Y, h)  # (M, a_out)
-    D = log_from(space, blend[None], Y, c.outputs)  # (K, M, t_out)
-    A = _transports(space, c.outputs, D)  # (K, M, t_out, t_out) or None
-    if A is None:
-        within = np.einsum("km,kij->mij", h, c.cond_cov)
-    else:
-        within = np.einsum("km,kmia,kab,kmjb->mij", h, A, c.cond_cov, A, optimize=True)
-    spread = np.einsum("km,kmi,kmj->mij", h, D, D)
-    return blend, within + spread, h.T, log_density
-
-
-def _blend(space: Space, names: tuple[str, ...], Y: Array, h: Array) -> Array:
-    """Weighted blend over components of predicted points ``Y (K, M, a)``, weights ``h (K, M)``."""
-    out = np.empty(Y.shape[1:])
-    a = 0
-    for n in names:
-        d = space.dim(n)
-        block = Y[:, :, a:a + d]
-        if space.is_quaternion(n):
-            out[:, a:a + d] = blend_quaternions(block, h)
+    U = np.matmul(c.gain, Z)  # (K, t_out, M) conditional tangent means u_k
+    M = X.shape[0]
+    mean = np.empty((M, c.a_out))
+    points = []  # per output block: the component predictions y_k, (K, d, M)
+    for b in c.blocks:
+        if b.is_quat:
+            y = np.matmul(b.base, _exp_half_cm(U[:, b.t:b.t + 3, :]))  # exp(u_k/2) ⊗ mu_k
+            mean[:, b.a:b.a + 4] = blend_quaternions(y, h)
         else:
-            out[:, a:a + d] = np.einsum("km,kmd->md", h, block)
-        a += d
+            y = b.base + U[:, b.t:b.t + b.d, :]
+            mean[:, b.a:b.a + b.d] = np.einsum("km,kdm->md", h, y)
+        points.append(y)
+    if not want_cov:
+        return mean, None, h.T, log_density
+    return mean, _covariance(c, h, points, mean), h.T, log_density
+
+
+def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> Array:
+    """``Σ_k h_k (A_k S_k A_kᵀ + d_k d_kᵀ)`` per query, ``(M, t, t)``.
+
+    Component-major throughout: ``d`` is ``(K, t, M)`` and the transports
+    ``A`` are ``(t, t, K, M)``, so every product is one einsum over long
+    contiguous rows instead of millions of 3x3 matmuls.
+    """
+    K, M, t = h.shape[0], h.shape[1], c.t_out
+    d = np.empty((K, t, M))  # tangent vector from the blend to y_k
+    A = np.zeros((t, t, K, M))  # transport from y_k's tangent space to the blend's
+    for b, y in zip(c.blocks, points, strict=True):
+        blend = mean[:, b.a:b.a + b.d]
+        if b.is_quat:
+            rotvec_into(_times_conj_cm(y, blend), d[:, b.t:b.t + 3, :])
+            # world-chart transport y_k -> blend: rotation by half of log_map(y_k, blend)
+            _fill_matrix_cm(_exp_half_cm(-d[:, b.t:b.t + 3, :]), A[b.t:b.t + 3, b.t:b.t + 3])
+        else:
+            d[:, b.t:b.t + b.d, :] = y - blend.T
+            for i in range(b.t, b.t + b.d):
+                A[i, i] = 1.0
+    AS = np.einsum("abkm,kbc->ackm", A, c.cond_cov)
+    within = np.einsum("ibkm,jbkm,km->mij", AS, A, h)
+    return within + np.einsum("km,kim,kjm->mij", h, d, d)
+
+
+def _exp_half_cm(U: Array) -> Array:
+    """``exp(u / 2)`` of component-major rotation vectors ``(K, 3, M)`` -> ``(K, 4, M)``."""
+    half = U[:, 0] * U[:, 0]
+    half += U[:, 1] * U[:, 1]
+    half += U[:, 2] * U[:, 2]
+    np.sqrt(half, out=half)
+    half *= 0.5
+    out = np.empty((U.shape[0], 4, U.shape[2]))
+    np.cos(half, out=out[:, 0])
+    sinc = np.ones_like(half)  # sin(h) / h, 1 at h = 0
+    np.divide(np.sin(half), half, out=sinc, where=half > 0.0)
+    sinc *= 0.5
+    np.multiply(U, sinc[:, None, :], out=out[:, 1:])
     return out
 
 
-def blend_quaternions(q: Array, h: Array, max_power_steps: int = 30) -> Array:
-    """Markley average over axis 0: ``q (K, M, 4)``, weights ``h (K, M)`` -> ``(M, 4)`` canonical.
+def _times_conj_cm(y: Array, p: Array) -> Array:
+    """``y ⊗ conj(p)`` for ``y (K, 4, M)`` and ``p (M, 4)``, component-major ``(4, K, M)``."""
+    yw, yx, yy, yz = (y[:, i] for i in range(4))
+    pw, px, py, pz = p.T  # conj(p) = (pw, -px, -py, -pz)
+    return np.stack([
+        yw * pw + yx * px + yy * py + yz * pz,
+        -yw * px + yx * pw - yy * pz + yz * py,
+        -yw * py + yx * pz + yy * pw - yz * px,
+        -yw * pz - yx * py + yy * px + yz * pw,
+    ])
+
+
+def _fill_matrix_cm(e: Array, out: Array) -> None:
+    """Rotation matrices of component-major unit quaternions ``e (K, 4, M)`` into
+    ``out (3, 3, K, M)``."""
+    w, x, y, z = (e[:, i] for i in range(4))
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    out[0, 0] = 1 - 2 * (yy + zz)
+    out[0, 1] = 2 * (xy - wz)
+    out[0, 2] = 2 * (xz + wy)
+    out[1, 0] = 2 * (xy + wz)
+    out[1, 1] = 1 - 2 * (xx + zz)
+    out[1, 2] = 2 * (yz - wx)
+    out[2, 0] = 2 * (xz - wy)
+    out[2, 1] = 2 * (yz + wx)
+    out[2, 2] = 1 - 2 * (xx + yy)
+
+
+def blend_quaternions(q: Array, h: Array, power_steps: int = 8) -> Array:
+    """Markley average over components: ``q (K, 4, M)``, weights ``h (K, M)`` -> ``(M, 4)``.
 
     The top eigenvector of ``Σ_k h_k q_k q_kᵀ`` by power iteration from the
-    sign-aligned weighted sum (a close start, so a few steps reach machine
-    precision); queries that have not converged after ``max_power_steps`` (two
-    nearly equal top eigenvalues) fall back to ``eigh``.
+    sign-aligned weighted sum (a close start: a few steps reach machine
+    precision). Queries whose eigen-residual is still above 1e-13 (two nearly
+    equal top eigenvalues) are solved with ``eigh``. Canonical output.
     """
-    scatter = np.einsum("km,kmi,kmj->mij", h, q, q)  # (M, 4, 4)
-    ref = q[np.argmax(h, axis=0), np.arange(q.shape[1])]  # (M, 4) highest-weight point
-    signs = np.where(np.einsum("kmi,mi->km", q, ref) < 0.0, -1.0, 1.0)
-    v = np.einsum("km,kmi->mi", h * signs, q)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    todo = np.arange(v.shape[0])
-    for _ in range(max_power_steps):
-        w = np.einsum("mij,mj->mi", scatter[todo], v[todo])
-        w /= np.linalg.norm(w, axis=1, keepdims=True)
-        moved = np.abs(w - v[todo] * np.sign(np.sum(w * v[todo], axis=1))[:, None]).max(axis=1)
-        v[todo] = w
-        todo = todo[moved > 1e-14]
-        if todo.size == 0:
-            break
+    scatter = np.einsum("km,kim,kjm->mij", h, q, q)  # (M, 4, 4)
+    M = q.shape[2]
+    ref = q[np.argmax(h, axis=0), :, np.arange(M)]  # (M, 4) the highest-weight point
+    signs = np.where(np.einsum("kim,mi->km", q, ref) < 0.0, -h, h)
+    v = np.einsum("km,kim->mi", signs, q)[:, :, None]  # (M, 4, 1)
+    for _ in range(power_steps):
+        v = scatter @ v
+        v /= np.sqrt(np.sum(v * v, axis=1, keepdims=True))
+    sv = scatter @ v
+    rayleigh = np.sum(v * sv, axis=1, keepdims=True)
+    residual = np.sqrt(np.sum((sv - rayleigh * v) ** 2, axis=1))[:, 0]
+    v = v[:, :, 0]
+    todo = np.flatnonzero(residual > 1e-13)
     if todo.size:
         v[todo] = quat.markley_from_scatter(scatter[todo])
     return quat.canonical(v)
-
-
-def _transports(space: Space, names: tuple[str, ...], D: Array) -> Array | None:
-    """Block-diagonal transports from each ``y_k`` to the blend, ``(K, M, t, t)``.
-
-    In the world chart, transport along the geodesic from ``g`` to ``h`` is the
-    rotation by half the relative rotation: ``R(exp(log_map(g, h) / 2))``
-    (equal to method.md's S³ formula, see ``quaternion.transport``). Here
-    ``g = y_k`` and ``log_map(y_k, blend) = -d_k``.
-    """
-    if not space.subspace(names).quaternion_names:
-        return None
-    t = D.shape[-1]
-    A = np.zeros((*D.shape[:-1], t, t))
-    off = 0
-    for n in names:
-        if space.is_quaternion(n):
-            half_back = quat.from_rotvec(-0.5 * D[..., off:off + 3])
-            A[..., off:off + 3, off:off + 3] = quat.to_matrix(half_back)
-            off += 3
-        else:
-            d = space.dim(n)
-            idx = np.arange(off, off + d)
-            A[..., idx, idx] = 1.0
-            off += d
-    return A

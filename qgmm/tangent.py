@@ -19,37 +19,89 @@ Array = NDArray[np.float64]
 
 
 def log_at_means(space: Space, means: Array, X: Array, names: Sequence[str] | None = None) -> Array:
-    """Tangent vectors of every sample at every mean, laid out for batched matmul.
+    """Tangent vectors of every sample at every mean, ``(K, n, t)``.
 
-    Parameters
-    ----------
-    space : the full Space the columns refer to.
-    means : (K, a) means with the ambient columns of ``names`` side by side.
-    X : (n, a) samples with the same columns.
-    names : variables covered by the columns (default: all of ``space``).
-
-    Returns
-    -------
-    (K, n, t) array: ``out[k, i]`` is the tangent vector of ``X[i]`` at
-    ``means[k]``; ``t`` is the tangent width of ``names``.
+    ``means`` (K, a) and ``X`` (n, a) hold the ambient columns of ``names``
+    (default: all variables of ``space``) side by side; ``out[k, i]`` is the
+    tangent vector of ``X[i]`` at ``means[k]``. A transposed view of
+    :func:`tangent_stack`.
     """
-    names = space.names if names is None else tuple(names)
-    K, n = means.shape[0], X.shape[0]
-    width = sum(3 if space.is_quaternion(v) else space.dim(v) for v in names)
-    out = np.empty((K, n, width))
-    a = t = 0
-    for v in names:
-        d = space.dim(v)
-        if space.is_quaternion(v):
-            # q ⊗ conj(mu_k) for all pairs is one matmul: q @ W(conj(mu_k))^T.
-            right = quat.right_matrix(quat.conjugate(means[:, a:a + 4]))  # (K, 4, 4)
-            rel = np.matmul(X[None, :, a:a + 4], np.swapaxes(right, 1, 2))  # (K, n, 4)
-            out[:, :, t:t + 3] = quat.to_rotvec(rel)
-            a, t = a + 4, t + 3
-        else:
-            np.subtract(X[None, :, a:a + d], means[:, None, a:a + d], out=out[:, :, t:t + d])
-            a, t = a + d, t + d
-    return out
+    return np.swapaxes(tangent_stack(space, means, np.ascontiguousarray(X.T), names), 1, 2)
+
+
+def tangent_stack(space: Space, means: Array, XT: Array, names: Sequence[str] | None = None
+                  ) -> Array:
+    """Tangent vectors of every sample at every mean, component-major: ``(K, t, n)``.
+
+    ``XT`` is the *transposed* chunk ``(a, n)`` (one row per ambient column),
+    ``means`` is ``(K, a)``. ``out[k, :, i]`` is ``[e_i - m_k ; log_map(mu_k, q_i) ; ...]``.
+    See :class:`Charts` to reuse the per-mean set-up across chunks.
+    """
+    return Charts(space, means, names).tangent(XT)
+
+
+class Charts:
+    """The tangent charts at K means, set up once and applied to many chunks.
+
+    ``Charts(space, means, names).tangent(XT)`` returns ``(K, t, n)``: each
+    ``out[k]`` is a ``t x n`` matrix, so Cholesky solves and second moments
+    are one batched matmul (the EM kernel).
+
+    For a quaternion variable, ``q ⊗ conj(mu_k)`` for all pairs is one matmul
+    with the stacked right-multiplication matrices ``W(conj(mu_k))``; the
+    rotation vector then uses ``atan(|v| / |w|)``, equal to ``atan2(|v|, |w|)``
+    for ``|w| >= 0`` at a third of its cost and exact near the identity.
+    """
+
+    def __init__(self, space: Space, means: Array, names: Sequence[str] | None = None) -> None:
+        self.names = space.names if names is None else tuple(names)
+        self.K = means.shape[0]
+        self.blocks: list[tuple[bool, int, int, int, Array]] = []  # quat?, a, t, d, data
+        a = t = 0
+        for v in self.names:
+            d = space.dim(v)
+            if space.is_quaternion(v):
+                right = quat.right_matrix(quat.conjugate(means[:, a:a + 4]))  # (K, 4, 4)
+                stacked = np.ascontiguousarray(np.swapaxes(right, 0, 1).reshape(4 * self.K, 4))
+                self.blocks.append((True, a, t, 3, stacked))  # row (c, k) of q ⊗ conj(mu_k)
+                a, t = a + 4, t + 3
+            else:
+                self.blocks.append((False, a, t, d, np.ascontiguousarray(means[:, a:a + d, None])))
+                a, t = a + d, t + d
+        self.width = t
+
+    def tangent(self, XT: Array) -> Array:
+        """``(K, t, n)`` tangent vectors of the transposed chunk ``XT (a, n)``."""
+        n = XT.shape[1]
+        out = np.empty((self.K, self.width, n))
+        for is_quat, a, t, d, data in self.blocks:
+            if is_quat:
+                rel = (data @ XT[a:a + 4]).reshape(4, self.K, n)
+                rotvec_into(rel, out[:, t:t + 3, :])
+            else:
+                np.subtract(XT[None, a:a + d, :], data, out=out[:, t:t + d, :])
+        return out
+
+
+def rotvec_into(rel: Array, out: Array) -> None:
+    """``2 log(sign(w) rel)`` of component-major quaternions ``(4, K, n)`` into ``(K, 3, n)``."""
+    w, x, y, z = rel
+    vnorm = x * x
+    vnorm += y * y
+    vnorm += z * z
+    np.sqrt(vnorm, out=vnorm)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.abs(w)
+        np.divide(vnorm, scale, out=scale)  # |v| / |w|, inf at a half turn
+        np.arctan(scale, out=scale)  # half the rotation angle, in [0, pi/2]
+        scale *= 2.0
+        # |v| = 0 means v = 0: any finite scale gives the zero vector
+        np.maximum(vnorm, 1e-300, out=vnorm)
+        scale /= vnorm
+    np.copysign(scale, w, out=scale)
+    np.multiply(x, scale, out=out[:, 0, :])
+    np.multiply(y, scale, out=out[:, 1, :])
+    np.multiply(z, scale, out=out[:, 2, :])
 
 
 def exp_at(space: Space, base: Array, Z: Array, names: Sequence[str] | None = None) -> Array:
