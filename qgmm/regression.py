@@ -279,15 +279,18 @@ def blend_quaternions(q: Array, h: Array, power_steps: int = 8) -> Array:
     """
     scatter = np.einsum("km,kim,kjm->mij", h, q, q)  # (M, 4, 4)
     M = q.shape[2]
+    if M <= 16:  # a few queries: eigh is cheaper than the power-iteration set-up
+        return quat.markley_from_scatter(scatter)
     ref = q[np.argmax(h, axis=0), :, np.arange(M)]  # (M, 4) the highest-weight point
     signs = np.where(np.einsum("kim,mi->km", q, ref) < 0.0, -h, h)
     v = np.einsum("km,kim->mi", signs, q)[:, :, None]  # (M, 4, 1)
     for _ in range(power_steps):
         v = scatter @ v
-        v /= np.sqrt(np.sum(v * v, axis=1, keepdims=True))
+        v /= np.sqrt(np.einsum("mij,mij->m", v, v))[:, None, None]
     sv = scatter @ v
-    rayleigh = np.sum(v * sv, axis=1, keepdims=True)
-    residual = np.sqrt(np.sum((sv - rayleigh * v) ** 2, axis=1))[:, 0]
+    rayleigh = np.einsum("mij,mij->m", v, sv)[:, None, None]
+    sv -= rayleigh * v
+    residual = np.sqrt(np.einsum("mij,mij->m", sv, sv))
     v = v[:, :, 0]
     todo = np.flatnonzero(residual > 1e-13)
     if todo.size:
