@@ -12,6 +12,7 @@ orientations are world-frame rotation vectors in radians. See ``docs/method.md``
 """
 
 from . import quaternion
+from .gaussian import RegularizationWarning
 from .io import load
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
 from .regression import Regression
@@ -25,6 +26,7 @@ __all__ = [
     "FitProgress",
     "ConvergenceWarning",
     "DegenerateComponentWarning",
+    "RegularizationWarning",
     "quaternion",
 ]
 __version__ = "0.1.0"
