@@ -47,27 +47,30 @@ _TIP_HINTS = ("tcp", "tool", "ee", "end_effector", "flange", "grasp")
 
 @dataclass(frozen=True)
 class _Step:
-    """One movable joint of a chain: ``pre`` (constant) then the joint's motion."""
+    """One movable joint of a chain, in its canonical frame, followed by a constant transform.
 
-    pre_R: Array          # (3, 3) rotation of the constant transform before the motion
-    pre_t: Array          # (3,) translation of it
-    kind: str             # "revolute" or "prismatic"
-    axis: Array           # (3,) unit axis (revolute) or axis as written (prismatic)
+    Revolute joints are rotated into a frame where their axis is z (the frame
+    change is folded into the neighbouring constants), so the motion is a
+    cheap right-multiplication by ``Rz(q)``; prismatic joints translate by
+    ``q * axis``.
+    """
+
+    kind: str             # "revolute" (about z) or "prismatic" (along axis)
     index: int            # column of the joint vector driving this joint
     multiplier: float
     offset: float
-    # precomputed for revolute: R(q) = pre_R @ (I + sin q K + (1 - cos q) K^2)
-    B: Array | None = None
-    D: Array | None = None
-    # for prismatic: pre_R @ axis
-    v: Array | None = None
+    axis: Array           # prismatic: (3,) axis as written (in the canonical frame)
+    after_R: Array        # (3, 3) constant rotation applied after the motion
+    after_t: Array        # (3,) constant translation applied after the motion
 
 
 @dataclass(frozen=True)
 class _Chain:
+    """``T = C_0 M_1 C_1 ... M_k C_k`` with constants ``C_i`` and joint motions ``M_i``."""
+
+    first_R: Array
+    first_t: Array
     steps: tuple[_Step, ...]
-    post_R: Array
-    post_t: Array
 
 
 class Robot:
@@ -229,7 +232,8 @@ class Robot:
         chain = self._chains.get(link)
         if chain is not None:
             return chain
-        steps = []
+        moves = []       # (kind, index, multiplier, offset, axis in its canonical frame)
+        constants = []   # 4x4 constants between the motions (one more than moves)
         C = np.eye(4)
         for j in self._path(link):
             origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
@@ -246,18 +250,21 @@ class Robot:
             if index < 0:  # a mimic joint whose leader is not actuated: constant motion
                 C = C @ _motion(kind, axis, offset)
                 continue
-            pre_R, pre_t = C[:3, :3].copy(), C[:3, 3].copy()
             if kind == "revolute":
-                a = axis / norm
-                K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-                step = _Step(pre_R, pre_t, kind, a, index, multiplier, offset,
-                             B=pre_R @ K, D=pre_R @ (K @ K))
+                A = np.eye(4)
+                A[:3, :3] = _frame_with_z(axis / norm)
+                constants.append(C @ A)   # Rot(a, q) = A Rz(q) A^T
+                C = A.T.copy()
+                moves.append((kind, index, multiplier, offset, np.zeros(3)))
             else:
-                step = _Step(pre_R, pre_t, kind, axis, index, multiplier, offset,
-                             v=pre_R @ axis)
-            steps.append(step)
-            C = np.eye(4)
-        chain = _Chain(tuple(steps), C[:3, :3].copy(), C[:3, 3].copy())
+                constants.append(C)
+                C = np.eye(4)
+                moves.append((kind, index, multiplier, offset, axis.copy()))
+        constants.append(C)
+        steps = tuple(_Step(kind, index, mult, off, axis, constants[i + 1][:3, :3].copy(),
+                            constants[i + 1][:3, 3].copy())
+                      for i, (kind, index, mult, off, axis) in enumerate(moves))
+        chain = _Chain(constants[0][:3, :3].copy(), constants[0][:3, 3].copy(), steps)
         self._chains[link] = chain
         return chain
 
@@ -314,8 +321,8 @@ class Robot:
         step = max(1, int(chunk_size))
         for start in range(0, N, step):
             R, t = _evaluate(chain, q[start:start + step])
-            pos[start:start + step] = t
-            rot[start:start + step] = quat.from_matrix(R)
+            pos[start:start + step] = t.T
+            rot[start:start + step] = _soa_to_quaternions(R)
         return (pos[0], rot[0]) if single else (pos, rot)
 
     def fk_matrices(self, q: ArrayLike, link: str | None = None) -> Array:
@@ -323,7 +330,7 @@ class Robot:
         q, single = self._check_q(q)
         R, t = _evaluate(self._chain(self.default_link if link is None else link), q)
         T = np.zeros((q.shape[0], 4, 4))
-        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = R, t, 1.0
+        T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = np.moveaxis(R, 2, 0), t.T, 1.0
         return T[0] if single else T
 
     def link_poses(self, q: ArrayLike, links: Sequence[str] | None = None
@@ -395,8 +402,8 @@ class Robot:
             block *= hi - lo
             block += lo
             R, t = _evaluate(chain, block)
-            pos[done:done + m] = t
-            rot[done:done + m] = quat.from_matrix(R)
+            pos[done:done + m] = t.T
+            rot[done:done + m] = _soa_to_quaternions(R)
             done += m
             if callback is not None and callback(done, n) is True and done < n:
                 joints, pos, rot = joints[:done].copy(), pos[:done].copy(), rot[:done].copy()
@@ -420,37 +427,80 @@ def _motion(kind: str, axis: Array, q: float) -> Array:
     return T
 
 
+def _frame_with_z(a: Array) -> Array:
+    """A rotation matrix whose third column is the unit vector ``a`` (exact for +-x, y, z)."""
+    helper = np.array([0.0, 0.0, 1.0]) if abs(a[0]) > 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(helper, a)
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    return np.column_stack([u, v, a])
+
+
 def _evaluate(chain: _Chain, q: Array) -> tuple[Array, Array]:
-    """Rotations (N, 3, 3) and translations (N, 3) of a chain at joint vectors q (N, n)."""
+    """Rotations ``(3, 3, N)`` and translations ``(3, N)`` of a chain at joint vectors q (N, n).
+
+    Structure-of-arrays layout (each matrix entry is a contiguous length-N
+    vector), so that every operation is a fast elementwise pass.
+    """
     N = q.shape[0]
-    R = t = None
+    R = np.empty((3, 3, N))
+    R[:] = chain.first_R[:, :, None]
+    t = np.empty((3, N))
+    t[:] = chain.first_t[:, None]
+    tmp = np.empty((3, N))
     for s in chain.steps:
         x = q[:, s.index]
         if s.multiplier != 1.0:
             x = x * s.multiplier
         if s.offset != 0.0:
             x = x + s.offset
-        if s.kind == "revolute":
-            sin, one_minus_cos = np.sin(x), 1.0 - np.cos(x)
-            R_local = s.pre_R + sin[:, None, None] * s.B + one_minus_cos[:, None, None] * s.D
-            if R is None:
-                R, t = R_local, np.broadcast_to(s.pre_t, (N, 3)).copy()
-            else:
-                t = t + R @ s.pre_t
-                R = R @ R_local
-        else:
-            t_local = s.pre_t + x[:, None] * s.v
-            if R is None:
-                R, t = np.broadcast_to(s.pre_R, (N, 3, 3)).copy(), t_local
-            else:
-                t = t + np.einsum("nij,nj->ni", R, t_local)
-                R = R @ s.pre_R
-    if R is None:
-        return (np.broadcast_to(chain.post_R, (N, 3, 3)).copy(),
-                np.broadcast_to(chain.post_t, (N, 3)).copy())
-    t = t + R @ chain.post_t
-    R = R @ chain.post_R
+        if s.kind == "revolute":  # R <- R Rz(x): rotate columns 0 and 1
+            c, sn = np.cos(x), np.sin(x)
+            col0, col1 = R[:, 0], R[:, 1]
+            np.copyto(tmp, col0)
+            col0 *= c
+            col0 += sn * col1
+            col1 *= c
+            tmp *= sn
+            col1 -= tmp
+        else:                     # t <- t + x R axis
+            t += x * np.einsum("ijn,j->in", R, s.axis)
+        if np.any(s.after_t != 0.0):
+            t += np.einsum("ijn,j->in", R, s.after_t)
+        if not np.array_equal(s.after_R, _EYE3):
+            R = np.einsum("ijn,jk->ikn", R, s.after_R)
     return R, t
+
+
+def _soa_to_quaternions(R: Array) -> Array:
+    """Canonical unit quaternions ``(N, 4)`` of rotation matrices in ``(3, 3, N)`` layout.
+
+    Shepperd's method: from the symmetric matrix ``P = 4 q q^T`` (its diagonal
+    and off-diagonal entries are sums and differences of matrix entries), take
+    the row of the largest diagonal entry, which is numerically the most
+    accurate.
+    """
+    r00, r01, r02 = R[0]
+    r10, r11, r12 = R[1]
+    r20, r21, r22 = R[2]
+    P = np.empty((4, 4, R.shape[2]))
+    P[0, 0] = 1.0 + r00 + r11 + r22
+    P[1, 1] = 1.0 + r00 - r11 - r22
+    P[2, 2] = 1.0 - r00 + r11 - r22
+    P[3, 3] = 1.0 - r00 - r11 + r22
+    P[0, 1] = P[1, 0] = r21 - r12
+    P[0, 2] = P[2, 0] = r02 - r20
+    P[0, 3] = P[3, 0] = r10 - r01
+    P[1, 2] = P[2, 1] = r01 + r10
+    P[1, 3] = P[3, 1] = r02 + r20
+    P[2, 3] = P[3, 2] = r12 + r21
+    k = np.argmax(np.stack([P[0, 0], P[1, 1], P[2, 2], P[3, 3]]), axis=0)
+    rows = np.take_along_axis(P, k[None, None, :], axis=0)[0]  # (4, N): 4 q_k q
+    rows /= np.sqrt(np.einsum("in,in->n", rows, rows))
+    return quat.canonical(rows.T)
+
+
+_EYE3 = np.eye(3)
 
 
 def _with_meshes(urdf, yourdfpy, mesh_dir: str, source: str):

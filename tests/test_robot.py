@@ -319,3 +319,21 @@ def test_sampling_speed_memory_and_speedup_over_yourdfpy():
     robot.fk(many)
     per_ours = (time.perf_counter() - start) / len(many)
     assert per_yourdfpy / per_ours > 100, per_yourdfpy / per_ours
+
+
+def test_matrix_to_quaternion_conversion_against_scipy():
+    """The FK's own Shepperd conversion agrees with scipy's on every branch, signs included."""
+    from qgmm.robot import _soa_to_quaternions
+
+    rng = np.random.default_rng(11)
+    q = Q.random(5000, rng)
+    special = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1],  # half turns
+                        [0, 1, 1, 0], [0, 0, -1, 1], [1e-9, 1, 0, 0], [1, 1e-9, 0, 0],
+                        [0.5, 0.5, 0.5, 0.5], [0, 0.6, -0.8, 0]], dtype=float)
+    q = np.vstack([q, special / np.linalg.norm(special, axis=1, keepdims=True)])
+    M = Q.to_matrix(q)
+    ours = _soa_to_quaternions(np.moveaxis(M, 0, 2))
+    ref = Q.from_matrix(M)
+    assert np.abs(ours - ref).max() < 1e-15
+    assert np.all(ours[:, 0] >= 0)
+    assert np.allclose(np.linalg.norm(ours, axis=1), 1.0, atol=1e-15)
