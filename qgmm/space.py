@@ -252,20 +252,26 @@ class Space:
                 f"{what}: non-finite value {arr[row, col]} in {name!r} "
                 f"(column {sub}) at row {row}"
             )
-        out = arr.copy() if arr is X else arr
+        # Large float64 arrays of unit quaternions are used as they are (no copy):
+        # a 10^7-row fit should not hold the data twice.
+        out = arr
+        owned = not (isinstance(X, np.ndarray) and np.may_share_memory(arr, X))
         offset = 0
         for n in names:
             d = self.dim(n)
             if self.is_quaternion(n):
                 block = out[:, offset:offset + d]
-                norm = np.linalg.norm(block, axis=1)
+                norm = np.sqrt(np.einsum("ij,ij->i", block, block))
                 zero = np.flatnonzero(norm < 1e-12)
                 if zero.size:
                     raise ValueError(
                         f"{what}: variable {n!r} has a zero quaternion at row {zero[0]} "
                         f"({zero.size} row(s) in all); quaternions must be non-zero [qw qx qy qz]"
                     )
-                out[:, offset:offset + d] = block / norm[:, None]
+                if np.any(np.abs(norm - 1.0) > 4 * np.finfo(float).eps):
+                    if not owned:
+                        out, owned = out.copy(), True
+                    out[:, offset:offset + d] /= norm[:, None]
             offset += d
         return out
 
@@ -300,6 +306,6 @@ class Space:
 
 def _as_float_array(X: ArrayLike, what: str) -> NDArray[np.float64]:
     try:
-        return np.array(X, dtype=np.float64)
+        return np.asarray(X, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{what}: expected numeric data ({exc})") from None
