@@ -337,3 +337,19 @@ def test_matrix_to_quaternion_conversion_against_scipy():
     assert np.abs(ours - ref).max() < 1e-15
     assert np.all(ours[:, 0] >= 0)
     assert np.allclose(np.linalg.norm(ours, axis=1), 1.0, atol=1e-15)
+
+
+def test_fk_benchmark_script_runs_quick(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_fk.py"
+    proc = subprocess.run([sys.executable, str(script), "--quick"], capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| bundled Panda")]
+    assert len(rows) == 1
+    speedup = float(rows[0].split("|")[7].strip().rstrip("x").replace(",", ""))
+    assert speedup > 100, rows[0]
