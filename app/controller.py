@@ -126,6 +126,9 @@ class App:
             else:
                 self._submit_load(lambda ctx: entry, label=label, client=client)
             return
+        with self.quietly():
+            if label in self.panels.dataset.options:
+                self.panels.dataset.value = label
         kind, path = self.catalog[label]
         if kind == "synthetic":
             self._submit_load(lambda ctx: sources.synthetic_helix(), label=label, client=client)
@@ -594,7 +597,9 @@ class App:
                 self._gizmo, self._gizmo_kind = None, None
             return
         if self._gizmo is None or kind != self._gizmo_kind or reset:
-            handle = self.scene.add_gizmo(kind, q.position, q.wxyz)
+            # translating moves along the world axes; rotating starts at the query orientation
+            wxyz = np.array([1.0, 0.0, 0.0, 0.0]) if kind == "translate" else q.wxyz
+            handle = self.scene.add_gizmo(kind, q.position, wxyz)
             handle.on_update(self._on_gizmo)
             self._gizmo, self._gizmo_kind = handle, kind
 
@@ -602,7 +607,8 @@ class App:
         handle = event.target
         with self.state.lock:
             self.state.query.position = np.array(handle.position, dtype=float)
-            self.state.query.wxyz = np.array(handle.wxyz, dtype=float)
+            if self._gizmo_kind != "translate":
+                self.state.query.wxyz = np.array(handle.wxyz, dtype=float)
         self.refresh_query()
 
     def refresh_query(self) -> QueryResult | None:

@@ -60,11 +60,11 @@ class Extent:
 
     @property
     def mean_axes(self) -> float:
-        return 0.09 * self.size
+        return 0.1 * self.size
 
     @property
     def data_axes(self) -> float:
-        return 0.035 * self.size
+        return 0.03 * self.size
 
     @property
     def query_axes(self) -> float:

@@ -154,7 +154,7 @@ def build(server: viser.ViserServer, settings: FitSettings, choices: list[str],
         max_points = gui.add_number("Max points", 100_000, min=1000, max=5_000_000, step=1000,
                                     hint="Larger data is drawn as a random subsample")
         show_data_frames = gui.add_checkbox("Data frames", True)
-        data_frames = gui.add_slider("Frames shown", 10, 3000, 10, 150)
+        data_frames = gui.add_slider("Frames shown", 10, 3000, 10, 100)
         show_means = gui.add_checkbox("Mean frames", True)
         mean_size = gui.add_slider("Frame size", 0.2, 4.0, 0.1, 1.0)
         sigma1 = gui.add_checkbox("1σ ellipsoids", False)

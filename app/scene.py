@@ -11,6 +11,7 @@ sees the same scene (and a new tab gets it on connect).
 from __future__ import annotations
 
 import threading
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +35,7 @@ class ViewSettings:
     show_points: bool = True
     point_size: float = 1.0
     show_data_frames: bool = True
-    data_frames: int = 150
+    data_frames: int = 100
     show_means: bool = True
     mean_size: float = 1.0
     sigmas: tuple[int, ...] = (2,)
@@ -116,7 +117,7 @@ class SceneView:
             length = self.extent.data_axes
             self.scene.add_batched_axes(
                 "/data/frames", batched_wxyzs=wxyz, batched_positions=positions,
-                axes_length=length, axes_radius=0.06 * length)
+                axes_length=length, axes_radius=0.04 * length)
 
     # ---------------------------------------------------------------- model
     def draw_model(self, glyphs: ComponentGlyphs | None) -> None:
@@ -160,7 +161,7 @@ class SceneView:
         """The query gizmo: ``kind`` "translate", "rotate" or "both"."""
         with self.lock:
             return self.scene.add_transform_controls(
-                "/query/gizmo", scale=max(0.15 * self.extent.size, 0.02),
+                "/query/gizmo", scale=max(0.25 * self.extent.size, 0.02),
                 disable_rotations=kind == "translate",
                 disable_axes=kind == "rotate", disable_sliders=kind == "rotate",
                 depth_test=False, line_width=3.0,
@@ -213,7 +214,9 @@ class SceneView:
 
         with self.lock:
             if self.urdf is not None:
-                self.urdf.remove()
+                with warnings.catch_warnings():  # ViserUrdf removes children twice
+                    warnings.simplefilter("ignore", UserWarning)
+                    self.urdf.remove()
                 self.urdf = None
             if urdf is None:
                 return None

@@ -151,13 +151,15 @@ class AppState:
     def set_data(self, data: Dataset, variables: tuple[str, ...] | None = None) -> None:
         """Replace the data. The model stays if its variables are in the new data."""
         with self.lock:
+            previous = None if self.data is None else self.data.variables
             self.data = data
             self.data_version += 1
             avail = data.variables
             if variables is None:
-                keep = tuple(v for v in self.settings.variables if v in avail)
-                variables = keep if len(keep) == len(self.settings.variables) \
-                    else default_variables(avail)
+                # same kind of data (e.g. a robot resampled): keep the user's choice;
+                # other data: model everything it has
+                same = previous == avail and set(self.settings.variables) <= set(avail)
+                variables = self.settings.variables if same else default_variables(avail)
             self.settings = replace(self.settings, variables=tuple(variables))
             if self.model is not None and not set(self.model.space.names) <= set(avail):
                 self.model, self.record = None, None

@@ -122,6 +122,8 @@ def test_model_selection_adopts_the_best_k(running):
 
 def test_variables_and_view_toggles(running):
     app = running
+    assert app.state.model.space.names == ("time", "position", "orientation")
+    app.panels.var_time.value = False
     app.panels.var_orientation.value = False
     assert app.worker.idle(30)
     assert app.state.model.space.names == ("position",)

@@ -45,6 +45,9 @@ def test_state_keeps_variables_and_drops_stale_models():
     state = AppState()
     helix = synthetic_helix(400)
     state.set_data(helix)
+    assert state.settings.variables == ("time", "position", "orientation")
+    state.update_settings(variables=("position", "orientation"))
+    state.set_data(synthetic_helix(400, seed=3))  # same kind of data: the choice stays
     assert state.settings.variables == ("position", "orientation")
     settings, space, X, version = state.fit_snapshot()
     assert space.names == ("position", "orientation") and X.shape == (400, 7)
