@@ -67,10 +67,20 @@ def _candidates() -> list[Path]:
 
 
 def asset_root() -> Path:
-    """The assets folder in use (raises ``FileNotFoundError`` if there is none)."""
+    """The assets folder in use (raises ``FileNotFoundError`` if there is none).
+
+    ``QGMM_ASSETS`` may name any folder; the other places count only if they
+    hold qgmm's own files (``README.md`` and ``make_datasets.py``), so that an
+    unrelated ``assets`` folder in site-packages is never picked up.
+    """
     tried = _candidates()
+    env = os.environ.get("QGMM_ASSETS")
     for folder in tried:
-        if (folder / _MARKER).is_file():
+        if env and folder == Path(env):
+            if not folder.is_dir():
+                raise FileNotFoundError(f"QGMM_ASSETS={env!r} is not a folder")
+            return folder
+        if (folder / _MARKER).is_file() and (folder / "make_datasets.py").is_file():
             return folder
     raise FileNotFoundError("qgmm's assets folder was not found; looked in "
                             + ", ".join(str(p) for p in tried)

@@ -61,6 +61,21 @@ def test_environment_variable_points_elsewhere(tmp_path, monkeypatch):
     assert asset_root() == copy
     assert "extra" in list_datasets()
     assert load_poses(asset_path("datasets/extra.csv")).positions.tolist() == [[1, 2, 3]]
+    monkeypatch.setenv("QGMM_ASSETS", str(tmp_path / "typo"))
+    with pytest.raises(FileNotFoundError, match="QGMM_ASSETS=.*typo.* is not a folder"):
+        asset_root()
+
+
+def test_unrelated_assets_folders_are_ignored(tmp_path, monkeypatch):
+    import qgmm.assets as module
+
+    fake = tmp_path / "assets"
+    fake.mkdir()
+    (fake / "README.md").write_text("someone else's assets")
+    real = asset_root()
+    monkeypatch.delenv("QGMM_ASSETS", raising=False)
+    monkeypatch.setattr(module, "_candidates", lambda: [fake, real])
+    assert module.asset_root() == real
 
 
 def test_every_asset_is_packaged_and_documented():
