@@ -156,6 +156,7 @@ def _cmd_fit(args) -> int:
     data = load_poses(path, format=args.format)
     space = _space_from(args.space, data)
     X = data.to_array(space)
+    del data  # only X is needed from here on (halves the memory of 10^7-sample fits)
     if X.shape[0] < args.components:
         raise UsageError(f"{path}: {X.shape[0]} samples, fewer than --components "
                          f"{args.components}")
