@@ -9,22 +9,13 @@ them together; ``__main__`` parses arguments and starts the server.
 
 import os
 
-# EM here works on many tiny matrices (D <= 7); OpenBLAS's thread pool makes each tiny solve
-# ~100x slower on a busy machine (measured: a 4000-sample fit 2.2 s -> 0.16 s with one
-# thread). Takes effect only if numpy is not imported yet; App() also limits it at run time.
+# One BLAS thread (see app/blas.py); takes effect only if numpy is not imported yet, and
+# App() also limits it at run time.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from .blas import limit_blas_threads
+
 __all__ = ["create_app", "limit_blas_threads"]
-
-
-def limit_blas_threads() -> bool:
-    """Limit BLAS to one thread in this process (via threadpoolctl, when installed)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return False
-    threadpool_limits(1, user_api="blas")
-    return True
 
 
 def create_app(host: str = "127.0.0.1", port: int = 0, **settings):

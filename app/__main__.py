@@ -8,12 +8,15 @@ Bad arguments or unreadable files print one line and exit with code 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
-from . import sources
-from .state import DEFAULT_FIT_SAMPLES, FitSettings
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads; see app/blas.py
+
+from . import sources  # noqa: E402
+from .state import DEFAULT_FIT_SAMPLES, FitSettings  # noqa: E402
 
 EXIT_USAGE = 2
 

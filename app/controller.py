@@ -73,7 +73,7 @@ class App:
 
     def __init__(self, server: viser.ViserServer, settings: FitSettings | None = None,
                  robot_samples: int = 20000) -> None:
-        from . import limit_blas_threads
+        from .blas import limit_blas_threads
 
         limit_blas_threads()
         self.server = server
@@ -214,7 +214,9 @@ class App:
             except Cancelled:
                 raise
             except Exception as exc:  # noqa: BLE001 - any bad file: say so, keep what we have
-                self.notify("Could not load data", f"{label}: {exc}", client)
+                text = str(exc)
+                self.notify("Could not load data",
+                            text if text.startswith(label) else f"{label}: {text}", client)
                 if on_fail_restore:
                     self._restore_dataset_choice(previous)
                 self._set_activity("")

@@ -93,7 +93,9 @@ class SceneView:
             if positions is None or not self.view.show_points:
                 self._remove_points()
                 return
-            size = self.extent.point_size * self.view.point_size
+            # dense clouds get smaller points (about constant screen coverage)
+            density = float(np.clip((5000.0 / max(len(positions), 1)) ** (1 / 3), 0.35, 1.0))
+            size = self.extent.point_size * self.view.point_size * density
             if self._points is not None and self._points_key == (key, size):
                 self._points.colors = colors
                 return

@@ -34,7 +34,7 @@ def _close_toasts(page) -> None:
     """Close viser's 'Software WebGL rendering detected' toast (harmless under SwiftShader)."""
     for button in page.locator(".mantine-Notification-root button").all():
         try:
-            button.click(timeout=1000)
+            button.click(timeout=1000, force=True)
         except Exception:  # noqa: BLE001 - already gone
             pass
 
