@@ -12,6 +12,7 @@ the same from Python and returns a :class:`~qgmm.experiments.common.Result`.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 from pathlib import Path
 
@@ -34,8 +35,23 @@ def run(name: str, quick: bool = False, out: str | Path | None = None, command: 
         **kwargs) -> Result:
     """Run one experiment; with ``out``, write ``<name>.md``, CSV tables and PNG figures there."""
     mod = module(name)
-    result = mod.run(quick=quick, out=None if out is None else Path(out), **kwargs)
+    with single_thread_blas():
+        result = mod.run(quick=quick, out=None if out is None else Path(out), **kwargs)
     result.command = command
     if out is not None:
         write_result(result, Path(out), mod.INTRO)
     return result
+
+
+def single_thread_blas():
+    """Limit BLAS to one thread while an experiment runs (if ``threadpoolctl`` is installed).
+
+    The experiments fit thousands of small models (matrices of 3 to 10 rows);
+    OpenBLAS's threads only add synchronisation there, and on a busy machine
+    they made the fits 20x slower in our measurements.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: the experiments run the same, only slower
+        return contextlib.nullcontext()
+    return threadpool_limits(1)
