@@ -50,9 +50,13 @@ def precision_cholesky(covariances: Array, covariance_type: str) -> Array:
                           RegularizationWarning, stacklevel=3)
             var = np.maximum(var, np.maximum(1e-12 * var.max(axis=1, keepdims=True), 1e-300))
         return 1.0 / np.sqrt(var)
-    K, D, _ = covariances.shape
+    try:  # the common case in one batched LAPACK call per step
+        lower = np.linalg.cholesky(covariances)
+        return np.swapaxes(np.linalg.inv(lower), 1, 2)
+    except np.linalg.LinAlgError:
+        pass
     out = np.empty_like(covariances)
-    for k in range(K):
+    for k in range(covariances.shape[0]):
         out[k] = _precision_cholesky_one(covariances[k], k)
     return out
 

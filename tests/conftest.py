@@ -2,9 +2,13 @@
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from qgmm import QGMM, Space
 from qgmm import quaternion as Q
+
+# Small matrices dominate these tests: BLAS threads only add contention on 2 cores.
+threadpool_limits(1)
 
 
 def make_model(space, weights, means, covariances, covariance_type="full"):
