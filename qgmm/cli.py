@@ -339,6 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = " ".join(str(exc).split())  # one line
         _err(f"qgmm: error: {message}")
         return 2
+    except BrokenPipeError:  # e.g. `qgmm info m.json | head`: the reader left, not an error
+        sys.stderr.close()
+        return 0
     except OSError as exc:
         _err(f"qgmm: error: {exc.filename or ''}: {exc.strerror or exc}".replace(": :", ":"))
         return 2
