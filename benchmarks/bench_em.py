@@ -26,13 +26,17 @@ import warnings
 
 import numpy as np
 from common import (
+    apply_thread_limit,
     base_parser,
     emit,
     environment_report,
     euclidean_params_from_labels,
     flatten_poses,
+    fmt_n,
     fmt_time,
     hard_labels,
+    load_average,
+    machine_rates,
     make_pose_data,
     markdown_table,
     per_iteration,
@@ -56,6 +60,7 @@ def main() -> None:
     if args.quick:
         args.n, args.k, args.iters = [3000], [4], 3
     repeats = args.repeats or 3
+    apply_thread_limit(args.blas_threads)
     header = environment_report("EM time per iteration: QGMM (pose) vs scikit-learn (6-D)")
     print(header, flush=True)
 
@@ -76,7 +81,7 @@ def main() -> None:
                 s = per_iteration(lambda n, E=E, init=init, K=K: sklearn_fit(E, init, K, n),
                                   args.iters, reps)
             rows.append([
-                f"{N:.0e}", K, fmt_time(q.median), fmt_time(q.callback), fmt_time(s.median),
+                fmt_n(N), K, fmt_time(q.median), fmt_time(q.callback), fmt_time(s.median),
                 f"{q.median / s.median:.2f}", f"{q.iterations}/{s.iterations}", reps,
                 f"{max(q.load, s.load):.1f}",
                 f"{min(q.values) * 1e3:.0f}-{max(q.values) * 1e3:.0f} / "
@@ -84,13 +89,16 @@ def main() -> None:
             ])
             print(markdown_table(HEADERS, rows[-1:]).splitlines()[-1], flush=True)
 
+    gflops, gbs = machine_rates()
     table = markdown_table(HEADERS, rows)
     notes = (
         "\nper iteration = (T(max_iter=n) - T(max_iter=1)) / (n_iter_(n) - n_iter_(1)), "
         f"median of the repetitions (one untimed warm-up fit each); n = {args.iters}. "
         "'QGMM callback' = median time between consecutive fit callbacks (cross-check). "
         "ratio < 0.5 meets the issue's target at N=1e6, K=16. 'load' = highest 1-minute "
-        "load average seen during the cell (2 cores).\n")
+        "load average seen during the cell (2 cores).\n"
+        f"\nMeasured at the end of this run: float64 matmul (2000x2000) {gflops:.0f} GFLOP/s, "
+        f"memory copy {gbs:.1f} GB/s (read + write), load {load_average()}.\n")
     emit(header + table + notes, args.out)
 
 

@@ -22,11 +22,13 @@ import warnings
 
 import numpy as np
 from common import (
+    apply_thread_limit,
     base_parser,
     emit,
     environment_report,
     euclidean_params_from_labels,
     flatten_poses,
+    fmt_n,
     fmt_time,
     hard_labels,
     make_pose_data,
@@ -54,6 +56,7 @@ def main() -> None:
     if args.quick:
         args.n, args.k, args.iters = [3000], [4], 3
     repeats = args.repeats or 3
+    apply_thread_limit(args.blas_threads)
     header = environment_report("Euclidean-only QGMM vs scikit-learn on identical 6-D data")
     print(header, flush=True)
 
@@ -74,7 +77,7 @@ def main() -> None:
                                   args.iters, reps)
             ll_q, ll_s = q.model.score(E), s.model.score(E)
             rows.append([
-                f"{N:.0e}", K, fmt_time(q.median), fmt_time(s.median),
+                fmt_n(N), K, fmt_time(q.median), fmt_time(s.median),
                 f"{q.median / s.median:.2f}", f"{q.iterations}/{s.iterations}",
                 f"{ll_q:.10f}", f"{ll_s:.10f}", f"{abs(ll_q - ll_s) / abs(ll_s):.1e}", reps,
                 f"{max(q.load, s.load):.1f}",

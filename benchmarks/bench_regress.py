@@ -31,10 +31,12 @@ import warnings
 
 import numpy as np
 from common import (
+    apply_thread_limit,
     base_parser,
     emit,
     environment_report,
     flatten_poses,
+    fmt_n,
     fmt_time,
     load1,
     make_pose_data,
@@ -82,6 +84,7 @@ def main() -> None:
         args.queries, args.calls, args.train, args.fit_iter = 2000, 100, 3000, 5
     repeats = args.repeats or 5
     K, M = args.k, args.queries
+    apply_thread_limit(args.blas_threads)
     header = environment_report(f"Regression: position -> orientation, K={K}")
     print(header, flush=True)
 
@@ -110,17 +113,17 @@ def main() -> None:
         time.perf_counter() - t0, "", 1, load1())
 
     t = median_time(lambda: pose.regress({"position": P}, "orientation"), repeats)
-    row("QGMM pose", f"{M:.0e} batched, mean + covariance", t.median, t.median / M,
+    row("QGMM pose", f"{fmt_n(M)} batched, mean + covariance", t.median, t.median / M,
         "< 0.3 s" if M == 100_000 else "", repeats, t.load,
         t.median < 0.3 if M == 100_000 else None)
     if regress_means_only(pose, {"position": P[:10]}, "orientation") is None:
-        rows.append(["QGMM pose", f"{M:.0e} batched, means only", "n/a", "n/a",
+        rows.append(["QGMM pose", f"{fmt_n(M)} batched, means only", "n/a", "n/a",
                      "< 0.15 s" if M == 100_000 else "",
                      "**no**: regress has no covariance=False option", "", ""])
     else:
         t = median_time(lambda: regress_means_only(pose, {"position": P}, "orientation"),
                         repeats)
-        row("QGMM pose", f"{M:.0e} batched, means only (covariance=False)", t.median,
+        row("QGMM pose", f"{fmt_n(M)} batched, means only (covariance=False)", t.median,
             t.median / M, "< 0.15 s" if M == 100_000 else "", repeats, t.load,
             t.median < 0.15 if M == 100_000 else None)
     med, p90, load = latency(lambda: pose.regress({"position": p1}, "orientation"), args.calls)
@@ -133,14 +136,14 @@ def main() -> None:
             args.calls, load)
 
     t = median_time(lambda: euclid.regress({"p": P}, "r"), repeats)
-    row("QGMM Euclidean", f"{M:.0e} batched, mean + covariance", t.median, t.median / M, "",
+    row("QGMM Euclidean", f"{fmt_n(M)} batched, mean + covariance", t.median, t.median / M, "",
         repeats, t.load)
     med, p90, load = latency(lambda: euclid.regress({"p": p1}, "r"), args.calls)
     row("QGMM Euclidean", f"one query (median; p90 {fmt_time(p90)})", med, med, "",
         args.calls, load)
 
     t = median_time(lambda: ref.predict(idx, P), repeats)
-    row("gmr GMM.predict", f"{M:.0e} batched, means only", t.median, t.median / M, "", repeats,
+    row("gmr GMM.predict", f"{fmt_n(M)} batched, means only", t.median, t.median / M, "", repeats,
         t.load)
     one = p1[None]
     med, p90, load = latency(lambda: ref.predict(idx, one), args.calls)

@@ -34,10 +34,12 @@ from pathlib import Path
 
 import numpy as np
 from common import (
+    apply_thread_limit,
     base_parser,
     current_rss_bytes,
     emit,
     environment_report,
+    fmt_n,
     fmt_time,
     load1,
     make_pose_data,
@@ -50,6 +52,13 @@ from qgmm import QGMM, Space
 
 SPACE = Space(position=3, orientation="quaternion")
 GIB = 2.0**30
+
+
+def fmt_bytes(b: float) -> str:
+    """Bytes as MiB below 1 GiB, else GiB."""
+    if not np.isfinite(b):
+        return "n/a"
+    return f"{b / 2**20:.0f} MiB" if b < GIB else f"{b / GIB:.2f} GiB"
 
 
 def child(N: int, K: int, iters: int) -> None:
@@ -86,10 +95,11 @@ def child(N: int, K: int, iters: int) -> None:
     print("RESULT " + json.dumps(result), flush=True)
 
 
-def run_child(N: int, K: int, iters: int) -> dict:
+def run_child(N: int, K: int, iters: int, blas_threads: int | None = None) -> dict:
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", str(N),
-                           "--k", str(K), "--iters", str(iters)],
+                           "--k", str(K), "--iters", str(iters)]
+                          + ([] if blas_threads is None else ["--blas-threads", str(blas_threads)]),
                           stdout=subprocess.PIPE, text=True, check=True)
     line = [s for s in proc.stdout.splitlines() if s.startswith("RESULT ")][-1]
     result = json.loads(line[len("RESULT "):])
@@ -145,10 +155,12 @@ def main() -> None:
                         help="N of the chunk-size/determinism check")
     args = parser.parse_args()
     if args.child:
+        apply_thread_limit(args.blas_threads)
         child(args.child, args.k, args.iters)
         return
     if args.quick:
         args.n, args.iters, args.check_n = [5000], 2, 3000
+    apply_thread_limit(args.blas_threads)
     header = environment_report(f"Scaling: fit time and peak RSS, pose data, K={args.k}")
     print(header, flush=True)
 
@@ -157,13 +169,13 @@ def main() -> None:
                "peak RSS lifetime", "< 3 GB", "load"]
     rows = []
     for n_float in args.n:
-        r = run_child(int(n_float), args.k, args.iters)
+        r = run_child(int(n_float), args.k, args.iters, args.blas_threads)
         work = r["peak_fit"] - r["rss_before"]
         rows.append([
-            f"{r['N']:.0e}", r["iters"], fmt_time(r["fit_s"]), fmt_time(r["iter_s"]),
-            f"{r['iter_s'] / r['N'] * 1e9:.0f}", f"{r['data_bytes'] / GIB:.2f} GiB",
-            f"{r['rss_before'] / GIB:.2f} GiB", f"{r['peak_fit'] / GIB:.2f} GiB",
-            f"{work / GIB:.2f} GiB", f"{r['peak_lifetime'] / GIB:.2f} GiB",
+            fmt_n(r["N"]), r["iters"], fmt_time(r["fit_s"]), fmt_time(r["iter_s"]),
+            f"{r['iter_s'] / r['N'] * 1e9:.0f}", fmt_bytes(r["data_bytes"]),
+            fmt_bytes(r["rss_before"]), fmt_bytes(r["peak_fit"]), fmt_bytes(work),
+            fmt_bytes(r["peak_lifetime"]),
             "yes" if max(r["peak_fit"], r["peak_lifetime"]) < 3e9 else "**no**",
             f"{r['load']:.1f}"])
         print(markdown_table(headers, rows[-1:]).splitlines()[-1], flush=True)

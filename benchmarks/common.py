@@ -185,7 +185,23 @@ def base_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--out", help="also write the Markdown output to this file")
     parser.add_argument("--repeats", type=int, default=None,
                         help="repetitions per measurement (the median is reported)")
+    parser.add_argument("--blas-threads", type=int, default=None,
+                        help="limit BLAS/OpenMP threads (threadpoolctl) for the whole run")
     return parser
+
+
+_LIMITER = None
+
+
+def apply_thread_limit(n: int | None) -> None:
+    """Limit BLAS/OpenMP threads for the rest of the process (None: leave as is)."""
+    global _LIMITER
+    if n is None:
+        return
+    import scipy.linalg  # noqa: F401  (load every BLAS before limiting)
+    from threadpoolctl import threadpool_limits
+
+    _LIMITER = threadpool_limits(limits=n)
 
 
 # ------------------------------------------------------------------ timing
@@ -405,3 +421,23 @@ def per_iteration(fit: Callable[[int], tuple], n: int, repeats: int) -> PerItera
         loads.append(load1())
     cb_median = float(np.median(intervals)) if intervals else float("nan")
     return PerIteration(float(np.median(values)), values, cb_median, i_n, max(loads), model)
+
+
+def machine_rates(n: int = 2000, mbytes: int = 400, repeats: int = 3) -> tuple[float, float]:
+    """Measured float64 matrix-multiply rate (GFLOP/s, ``n x n`` by ``n x n``) and memory
+    copy bandwidth (GB/s read + write, ``mbytes`` MB array), medians of ``repeats``."""
+    rng = np.random.default_rng(0)
+    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, n))
+    t = median_time(lambda: A @ B, repeats)
+    gflops = 2 * n**3 / t.median / 1e9
+    src = np.ones(mbytes * 1_000_000 // 8)
+    dst = np.empty_like(src)
+    t = median_time(lambda: np.copyto(dst, src), repeats)
+    return gflops, 2 * src.nbytes / t.median / 1e9
+
+
+def fmt_n(n: float) -> str:
+    """``100000 -> '1e5'``, ``20000 -> '2e4'``, ``3000 -> '3e3'``."""
+    mantissa, exponent = f"{float(n):.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}" if float(mantissa) * 10 ** int(exponent) == n \
+        else str(int(n))
