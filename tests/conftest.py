@@ -2,31 +2,14 @@
 
 import numpy as np
 import pytest
+from known_models import make_model, random_spd
 from threadpoolctl import threadpool_limits
 
-from qgmm import QGMM, Space
+from qgmm import Space
 from qgmm import quaternion as Q
 
 # Small matrices dominate these tests: BLAS threads only add contention on 2 cores.
 threadpool_limits(1)
-
-
-def make_model(space, weights, means, covariances, covariance_type="full"):
-    """A fitted-looking QGMM with the given parameters (for sampling and references)."""
-    from qgmm import gaussian
-
-    model = QGMM(space, len(weights), covariance_type=covariance_type, random_state=0)
-    model.weights_ = np.asarray(weights, float)
-    model.means_ = np.asarray(means, float)
-    model.covariances_ = np.asarray(covariances, float)
-    model.precisions_cholesky_ = gaussian.precision_cholesky(model.covariances_, covariance_type)
-    return model
-
-
-def random_spd(rng, d, scale):
-    A = rng.normal(size=(d, d))
-    S = A @ A.T / d + 0.3 * np.eye(d)
-    return S * scale
 
 
 @pytest.fixture

@@ -40,7 +40,7 @@ def test_euclidean_fit_matches_sklearn(covariance_type):
 
 @pytest.mark.parametrize("covariance_type", ["full", "diag"])
 def test_em_iterations_equal_sklearn_from_the_same_start(covariance_type):
-    from conftest import make_model
+    from known_models import make_model
 
     X = blobs(900, seed=5)
     rng = np.random.default_rng(0)

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from conftest import make_model, random_spd
 from gmr import GMM
+from known_models import make_model, random_spd
 
 from qgmm import QGMM, Space
 from qgmm import quaternion as Q
