@@ -1,7 +1,6 @@
 """Pose files: exact round trips, column recognition, TUM order, sign invariance, errors."""
 
 import io
-import time
 
 import numpy as np
 import pytest
@@ -285,15 +284,11 @@ def test_other_bad_inputs(tmp_path):
         save_poses(tmp_path / "x.tum", make_data())
 
 
-def test_large_csv_loads_fast(tmp_path):
+def test_large_csv_round_trips(tmp_path):
     n = 200_000
     rng = np.random.default_rng(0)
     data = PoseData(rng.normal(size=(n, 3)), Q.random(n, rng), time=np.arange(n) * 0.01,
                     demo=np.arange(n) // 1000)
     save_poses(tmp_path / "big.csv", data)
-    start = time.perf_counter()
-    back = load_poses(tmp_path / "big.csv")
-    elapsed = time.perf_counter() - start
+    back = load_poses(tmp_path / "big.csv")  # the vectorised path (speed: benchmarks/)
     assert_same(data, back)
-    # 10^6 rows take ~3 s here; 2e5 rows must be well within a few seconds.
-    assert elapsed < 4.0, elapsed

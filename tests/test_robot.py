@@ -1,6 +1,5 @@
 """Batched forward kinematics against yourdfpy; reachable-space sampling; the bundled Panda."""
 
-import time
 import tracemalloc
 import warnings
 from importlib.metadata import distribution
@@ -290,35 +289,18 @@ def test_sample_reachable_progress_and_cancel():
         robot.sample_reachable(0)
 
 
-def test_sampling_speed_memory_and_speedup_over_yourdfpy():
+def test_sampling_memory_stays_bounded():
+    # Speed (10^6 samples, the speed-up over yourdfpy) is measured in benchmarks/bench_fk.py,
+    # never as a timed unit test; memory beyond the output arrays is checked here (chunked).
     robot = Robot.from_urdf(default_robot(), load_meshes=False)
-    # 10^6 samples in a few seconds
-    start = time.perf_counter()
-    data = robot.sample_reachable(1_000_000, rng=0)
-    elapsed = time.perf_counter() - start
-    assert len(data) == 1_000_000
-    assert elapsed < 8.0, elapsed
-    del data
-    # memory beyond the output arrays stays bounded (chunked): measured at 3e5
     n = 300_000
     tracemalloc.start()
     data = robot.sample_reachable(n, rng=0)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    assert len(data) == n
     output = data.positions.nbytes + data.quaternions.nbytes + data.joints.nbytes
     assert peak - output < 80e6, (peak - output) / 1e6
-    # at least 100x faster per sample than yourdfpy's update_cfg + get_transform
-    qs = robot.random_configurations(200, rng=1)
-    start = time.perf_counter()
-    for q in qs:
-        robot.urdf.update_cfg(q)
-        robot.urdf.get_transform(robot.default_link)
-    per_yourdfpy = (time.perf_counter() - start) / len(qs)
-    many = robot.random_configurations(100_000, rng=2)
-    start = time.perf_counter()
-    robot.fk(many)
-    per_ours = (time.perf_counter() - start) / len(many)
-    assert per_yourdfpy / per_ours > 100, per_yourdfpy / per_ours
 
 
 def test_matrix_to_quaternion_conversion_against_scipy():
