@@ -106,7 +106,7 @@ def lasa_demos(name: str) -> list[dict]:
 # --------------------------------------------------------------- protocol
 def evaluate(demos: list[dict], components: list[int], folds: int | None, seed: int,
              log: FitLog) -> dict:
-    """Leave-one-out errors ``{(task, family, K): [(mean, worst) per fold]}`` and per-phase curves."""
+    """Leave-one-out errors ``{(task, family, K): [(mean, worst) per fold]}`` and error curves."""
     pdim = demos[0]["position"].shape[1]
     spaces = {"time": Space(time=1, orientation="quaternion"),
               "position": Space(position=pdim, orientation="quaternion")}
@@ -226,7 +226,7 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
 
 
 def _plot(pick, K, out: Path) -> Path:
-    from .common import pyplot
+    from .common import pyplot, save_figure
 
     plt = pyplot()
     fig, axes = plt.subplots(len(pick), len(TASKS), figsize=(11, 3.4 * len(pick)), squeeze=False)
@@ -242,11 +242,7 @@ def _plot(pick, K, out: Path) -> Path:
             ax.set_title(f"{label}: orientation from {task}, K={K}, first fold", fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
-    path = out / f"{NAME}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"{NAME}.png")
 
 
 INTRO = __doc__

@@ -60,7 +60,7 @@ NEIGHBOURS = 256  # reference poses looked at within RADIUS (nearest first)
 
 def settings(quick: bool, samples: int | None = None) -> dict:
     """The protocol's sizes and shared EM settings (one restart: the data are large)."""
-    fit = dict(FIT_SETTINGS, n_init=1, max_iter=100)
+    fit = dict(FIT_SETTINGS, n_init=1)
     if quick:
         cfg = {"samples": 12_000, "reference": 200_000, "components": [6], "queries": 1000,
                "seeds": [0], "fit": fit}
@@ -92,9 +92,18 @@ def load_arm():
         f", link `{link}`)" if link else ")")
 
 
+#: Queries per chunk in the neighbour searches (bounds the (chunk, NEIGHBOURS, 4) temporaries).
+QUERY_CHUNK = 20_000
+
+
 def _near_mask(tree, ref_q: np.ndarray, P: np.ndarray, Q: np.ndarray | None, angle_deg: float
                ) -> np.ndarray:
     """True where some reference pose is within RADIUS of ``P`` (and ``angle_deg`` of ``Q``)."""
+    if P.shape[0] > QUERY_CHUNK:
+        return np.concatenate([
+            _near_mask(tree, ref_q, P[s:s + QUERY_CHUNK],
+                       None if Q is None else Q[s:s + QUERY_CHUNK], angle_deg)
+            for s in range(0, P.shape[0], QUERY_CHUNK)])
     dist, idx = tree.query(P, k=NEIGHBOURS if Q is not None else 1, distance_upper_bound=RADIUS)
     if Q is None:
         return np.isfinite(dist)
@@ -163,7 +172,10 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
         queries = held[: cfg["queries"]]
         _, local_idx = tree.query(queries[:, :3], k=LOCAL_K)
         local_mean = quat.weighted_mean(ref_q[local_idx])
-        neg_info[seed] = {"fk_seconds": t_fk}
+        spread = geodesic_deg(local_mean[:, None, :], ref_q[local_idx])
+        neg_info[seed] = {"fk_seconds": t_fk, "spread": float(np.median(spread)),
+                          "local_radius": float(np.median(np.linalg.norm(
+                              ref_p[local_idx[:, -1]] - queries[:, :3], axis=1)))}
         for K in cfg["components"]:
             for family in FAMILIES:
                 t1 = time.perf_counter()
@@ -216,6 +228,13 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
         f"reference sample for the unreachable filters and local means: {cfg['reference']} "
         "further poses.",
         f"- Every family: {fit_text} (one restart for all: the data are large).",
+        "- Orientation is not a function of position for this arm: the "
+        f"{LOCAL_K} reference poses nearest to a query position (within a median "
+        f"{1000 * np.median([v['local_radius'] for v in neg_info.values()]):.0f} mm) lie a "
+        f"median {np.median([v['spread'] for v in neg_info.values()]):.0f}° from their own "
+        "mean orientation, so every regressed mean is far from a particular held-out "
+        "orientation; 'to nearest reachable' (0 when within 10° of a reference orientation "
+        "within 5 cm) says whether the prediction is itself a reachable pose.",
         "- AUC 0.5 is chance, 1.0 perfect separation. The held-out log-likelihoods are in "
         "different measures per family and are not comparable across families.",
         *log.lines(),
@@ -233,6 +252,10 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
 
 def _nearest_reachable_deg(tree, ref_q, P, Q) -> np.ndarray:
     """Angle (deg) from ``Q`` to the nearest reference orientation within RADIUS of ``P``."""
+    if P.shape[0] > QUERY_CHUNK:
+        return np.concatenate([
+            _nearest_reachable_deg(tree, ref_q, P[s:s + QUERY_CHUNK], Q[s:s + QUERY_CHUNK])
+            for s in range(0, P.shape[0], QUERY_CHUNK)])
     dist, idx = tree.query(P, k=NEIGHBOURS, distance_upper_bound=RADIUS)
     valid = np.isfinite(dist)
     safe = np.where(valid, idx, 0)
@@ -251,7 +274,7 @@ def _roc(pos: np.ndarray, neg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plot(curves, reg_errors, seed, K, out: Path) -> Path:
-    from .common import pyplot
+    from .common import pyplot, save_figure
 
     plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
@@ -274,11 +297,7 @@ def _plot(curves, reg_errors, seed, K, out: Path) -> Path:
     ax.set_ylabel("held-out query positions")
     ax.set_title(f"orientation regressed from position, K={K}", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / f"{NAME}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"{NAME}.png")
 
 
 INTRO = __doc__

@@ -33,6 +33,8 @@ PATHS = {
     "z-turn": "full turn about z",
     "tilted-wobble": "full turn about (1,1,1)/√3 with a 34° wobble about x at twice the rate",
 }
+#: Short plot titles of the paths.
+TITLES = {"z-turn": "full turn about z", "tilted-wobble": "turn about (1,1,1)/√3 + 34° wobble"}
 SPACE = Space(t=1, orientation="quaternion")
 _TILTED_AXIS = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
 _WOBBLE = 0.6  # rad
@@ -163,7 +165,7 @@ def _settings_text() -> str:
 
 
 def _plot_vs_k(stats: dict, cfg: dict, out: Path) -> Path:
-    from .common import pyplot
+    from .common import pyplot, save_figure
 
     plt = pyplot()
     fig, axes = plt.subplots(2, len(PATHS), figsize=(5.5 * len(PATHS), 7), sharex=True)
@@ -183,21 +185,17 @@ def _plot_vs_k(stats: dict, cfg: dict, out: Path) -> Path:
             ax.set_ylabel(label)
             ax.grid(True, which="both", alpha=0.3)
             if i == 0:
-                ax.set_title(f"{path}: {PATHS[path]}", fontsize=9)
+                ax.set_title(f"{path}: {TITLES[path]}", fontsize=9)
             else:
                 ax.set_xlabel("components K")
     axes[0, 0].legend()
     fig.suptitle(f"Learning a rotation: regression error vs K (median over {len(cfg['seeds'])} "
                  "seeds; band: min-max over seeds)", fontsize=10)
-    fig.tight_layout()
-    path_png = out / f"{NAME}_error_vs_K.png"
-    fig.savefig(path_png, dpi=110)
-    plt.close(fig)
-    return path_png
+    return save_figure(fig, out / f"{NAME}_error_vs_K.png")
 
 
 def _plot_along(errors: dict, grid: np.ndarray, cfg: dict, out: Path) -> Path:
-    from .common import pyplot
+    from .common import pyplot, save_figure
 
     plt = pyplot()
     K = 4 if 4 in cfg["components"] else cfg["components"][0]
@@ -213,11 +211,7 @@ def _plot_along(errors: dict, grid: np.ndarray, cfg: dict, out: Path) -> Path:
         ax.set_title(f"{path}, K={K}, seed {seed}", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
     np.atleast_1d(axes)[0].legend(fontsize=8)
-    fig.tight_layout()
-    path_png = out / f"{NAME}_error_along_path.png"
-    fig.savefig(path_png, dpi=110)
-    plt.close(fig)
-    return path_png
+    return save_figure(fig, out / f"{NAME}_error_along_path.png")
 
 
 INTRO = __doc__
