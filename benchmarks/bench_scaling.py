@@ -10,8 +10,7 @@ kmeans++ initialisation, printing progress per iteration to stderr. Reported:
 - fit time (whole ``fit``) and the median time per EM iteration (between
   callbacks), also as ns per sample per iteration (flat when time is linear in N);
 - peak RSS during the fit (VmHWM after the reset, includes the data) and the
-  process's lifetime peak (``getrusage(RUSAGE_CHILDREN)`` in the parent after
-  the child exits, includes data generation);
+  child's lifetime peak (the larger of VmHWM before the reset and during the fit);
 - working set = peak during fit - RSS before fit.
 
 Then, at a small N in this process: the fitted log-likelihood for several
@@ -25,7 +24,6 @@ Then, at a small N in this process: the fitted log-likelihood for several
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -58,6 +56,8 @@ def fmt_bytes(b: float) -> str:
     """Bytes as MiB below 1 GiB, else GiB."""
     if not np.isfinite(b):
         return "n/a"
+    if b < 10 * 2**20:
+        return f"{b / 2**20:.1f} MiB"
     return f"{b / 2**20:.0f} MiB" if b < GIB else f"{b / GIB:.2f} GiB"
 
 
@@ -96,17 +96,15 @@ def child(N: int, K: int, iters: int) -> None:
 
 
 def run_child(N: int, K: int, iters: int, blas_threads: int | None = None) -> dict:
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """Run one size in a fresh interpreter and parse its ``RESULT`` line."""
     proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", str(N),
                            "--k", str(K), "--iters", str(iters)]
                           + ([] if blas_threads is None else ["--blas-threads", str(blas_threads)]),
                           stdout=subprocess.PIPE, text=True, check=True)
     line = [s for s in proc.stdout.splitlines() if s.startswith("RESULT ")][-1]
     result = json.loads(line[len("RESULT "):])
-    # ru_maxrss of children is the max over all waited-for children: meaningful only if it
-    # grew (sizes run in increasing order, so it does)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    result["peak_lifetime"] = after * 1024 if after > before else float("nan")
+    # the child's lifetime peak: before the reset (imports, data generation) or during the fit
+    result["peak_lifetime"] = max(result["peak_gen"], result["peak_fit"])
     return result
 
 
@@ -182,8 +180,9 @@ def main() -> None:
     check, ok = chunk_and_determinism(args.check_n, args.k, 5 if not args.quick else 2)
     notes = ("\nper iteration = median time between fit callbacks after the first (the first "
              "includes validation and kmeans++ on <= 1e5 samples). Peak RSS during fit = VmHWM "
-             "after resetting it once the data exist (it includes the data); lifetime = "
-             "getrusage(RUSAGE_CHILDREN) (includes generating the data). 3 GB = 3e9 bytes.\n")
+             "after resetting it once the data exist (it includes the data); lifetime = the "
+             "child's VmHWM over its whole life (imports, generating the data, fit). "
+             "3 GB = 3e9 bytes.\n")
     emit(header + markdown_table(headers, rows) + notes + check
          + f"\nchunk-size and determinism checks: {'passed' if ok else '**FAILED**'}\n",
          args.out)

@@ -74,6 +74,7 @@ def main() -> None:
     parser.add_argument("--queries", type=int, default=100_000)
     parser.add_argument("--calls", type=int, default=3000)
     parser.add_argument("--top", type=int, default=18)
+    parser.add_argument("--only", choices=["fit", "regress"], help="profile only one of them")
     parser.add_argument("--out-dir", default=str(Path(__file__).parent / "profiles"))
     args = parser.parse_args()
     if args.quick:
@@ -82,13 +83,14 @@ def main() -> None:
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     parts = [environment_report("pyinstrument hot spots")]
-    X = make_pose_data(args.n, seed=7)
+    X = make_pose_data(args.n if args.only != "regress" else 50_000, seed=7)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        parts.append(profile(
-            f"fit_N{args.n}_K{args.k}_it{args.iters}",
-            lambda: QGMM(SPACE, args.k, max_iter=args.iters, tol=0.0, random_state=0).fit(X),
-            out_dir, args.top))
+        if args.only != "regress":
+            parts.append(profile(
+                f"fit_N{args.n}_K{args.k}_it{args.iters}",
+                lambda: QGMM(SPACE, args.k, max_iter=args.iters, tol=0.0, random_state=0).fit(X),
+                out_dir, args.top))
         model = QGMM(SPACE, args.k, max_iter=30, random_state=0).fit(X[:50_000])
     P = make_pose_data(args.queries, seed=8)[:, :3]
     model.regress({"position": P[0]}, "orientation")  # build the cached conditioner
@@ -97,10 +99,19 @@ def main() -> None:
         for i in range(args.calls):
             model.regress({"position": P[i % len(P)]}, "orientation")
 
-    parts.append(profile(f"regress_single_x{args.calls}", many_single, out_dir, args.top))
-    parts.append(profile(f"regress_batch_{args.queries}",
-                         lambda: model.regress({"position": P}, "orientation"), out_dir,
-                         args.top))
+    if args.only != "fit":
+        parts.append(profile(f"regress_single_x{args.calls}", many_single, out_dir, args.top))
+        parts.append(profile(f"regress_batch_{args.queries}",
+                             lambda: model.regress({"position": P}, "orientation"), out_dir,
+                             args.top))
+        try:
+            model.regress({"position": P[:2]}, "orientation", covariance=False)
+            parts.append(profile(
+                f"regress_batch_{args.queries}_means_only",
+                lambda: model.regress({"position": P}, "orientation", covariance=False),
+                out_dir, args.top))
+        except TypeError:
+            pass
     text = "\n".join(parts)
     print(text)
     if args.out:
