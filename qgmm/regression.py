@@ -34,7 +34,7 @@ from .tangent import Charts, rotvec_into
 Array = NDArray[np.float64]
 
 #: Queries per batch inside ``regress``: bounds the (K, M, d, d) temporaries.
-QUERY_CHUNK = 8192
+QUERY_CHUNK = 2048
 
 
 @dataclass(frozen=True)
@@ -212,9 +212,10 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
     for b, y in zip(c.blocks, points, strict=True):
         blend = mean[:, b.a:b.a + b.d]
         if b.is_quat:
-            rotvec_into(_times_conj_cm(y, blend), d[:, b.t:b.t + 3, :])
+            rel = _times_conj_cm(y, blend)  # y_k ⊗ conj(blend)
+            rotvec_into(rel, d[:, b.t:b.t + 3, :])
             # world-chart transport y_k -> blend: rotation by half of log_map(y_k, blend)
-            _fill_matrix_cm(_exp_half_cm(-d[:, b.t:b.t + 3, :]), A[b.t:b.t + 3, b.t:b.t + 3])
+            _fill_matrix_cm(_half_inverse_cm(rel), A[b.t:b.t + 3, b.t:b.t + 3])
         else:
             d[:, b.t:b.t + b.d, :] = y - blend.T
             for i in range(b.t, b.t + b.d):
@@ -240,6 +241,28 @@ def _exp_half_cm(U: Array) -> Array:
     return out
 
 
+def _half_inverse_cm(rel: Array) -> Array:
+    """``exp(-d / 2)`` for ``d = 2 log(s rel)``: the square root of the inverse rotation.
+
+    ``rel`` is component-major ``(4, K, M)``; returns ``(K, 4, M)``. With
+    ``s rel = (cos(θ/2), sin(θ/2) n)`` the result is ``(cos(θ/4), -sin(θ/4) n)``
+    ``= (c, -s v / (2c))``, ``c = sqrt((1 + |w|) / 2)``: no trigonometry.
+    """
+    w = rel[0]
+    c = np.abs(w)
+    c += 1.0
+    c *= 0.5
+    np.sqrt(c, out=c)
+    out = np.empty((w.shape[0], 4, w.shape[1]))
+    out[:, 0] = c
+    scale = np.copysign(0.5, w)
+    scale /= c
+    np.negative(scale, out=scale)
+    for i in range(3):
+        np.multiply(rel[i + 1], scale, out=out[:, i + 1])
+    return out
+
+
 def _times_conj_cm(y: Array, p: Array) -> Array:
     """``y ⊗ conj(p)`` for ``y (K, 4, M)`` and ``p (M, 4)``, component-major ``(4, K, M)``."""
     yw, yx, yy, yz = (y[:, i] for i in range(4))
@@ -256,17 +279,21 @@ def _fill_matrix_cm(e: Array, out: Array) -> None:
     """Rotation matrices of component-major unit quaternions ``e (K, 4, M)`` into
     ``out (3, 3, K, M)``."""
     w, x, y, z = (e[:, i] for i in range(4))
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    out[0, 0] = 1 - 2 * (yy + zz)
-    out[0, 1] = 2 * (xy - wz)
-    out[0, 2] = 2 * (xz + wy)
-    out[1, 0] = 2 * (xy + wz)
-    out[1, 1] = 1 - 2 * (xx + zz)
-    out[1, 2] = 2 * (yz - wx)
-    out[2, 0] = 2 * (xz - wy)
-    out[2, 1] = 2 * (yz + wx)
-    out[2, 2] = 1 - 2 * (xx + yy)
+    x2, y2, z2 = 2.0 * x, 2.0 * y, 2.0 * z
+    xx, yy, zz = x * x2, y * y2, z * z2
+    xy, xz, yz, wx, wy, wz = x * y2, x * z2, y * z2, w * x2, w * y2, w * z2
+    np.subtract(1.0, yy, out=out[0, 0])
+    out[0, 0] -= zz
+    np.subtract(xy, wz, out=out[0, 1])
+    np.add(xz, wy, out=out[0, 2])
+    np.add(xy, wz, out=out[1, 0])
+    np.subtract(1.0, xx, out=out[1, 1])
+    out[1, 1] -= zz
+    np.subtract(yz, wx, out=out[1, 2])
+    np.subtract(xz, wy, out=out[2, 0])
+    np.add(yz, wx, out=out[2, 1])
+    np.subtract(1.0, xx, out=out[2, 2])
+    out[2, 2] -= yy
 
 
 def blend_quaternions(q: Array, h: Array, power_steps: int = 8) -> Array:

@@ -173,3 +173,25 @@ def test_many_queries_are_chunked_consistently(pose_truth):
 def test_bad_regression_queries(pose_truth, inputs, output, message):
     with pytest.raises(ValueError, match=message):
         pose_truth.regress(inputs, output)
+
+
+def test_covariance_matches_a_direct_reference_with_s3_transport(pose_truth):
+    # Reference for step 4 of method.md §3, one query and one component at a time, with
+    # the S^3 parallel-transport formula (quaternion.transport) and scipy-free log maps.
+    model = pose_truth
+    P = np.random.default_rng(8).normal(scale=0.6, size=(30, 3))  # > 16 queries: power path
+    pred = model.regress({"position": P}, output=["orientation"])
+    S = model.covariances_
+    for i in (0, 11, 29):
+        h = pred.responsibilities[i]
+        total = np.zeros((3, 3))
+        for k in range(3):
+            gain = S[k][3:, :3] @ np.linalg.inv(S[k][:3, :3])
+            y = Q.exp_map(model.means_[k, 3:], gain @ (P[i] - model.means_[k, :3]))
+            cond = S[k][3:, 3:] - gain @ S[k][:3, 3:]
+            A = Q.transport(y, pred.mean[i])
+            d = Q.log_map(pred.mean[i], y)
+            total += h[k] * (A @ cond @ A.T + np.outer(d, d))
+        assert np.allclose(pred.covariance[i], total, rtol=1e-9, atol=1e-14)
+    no_cov = model.regress({"position": P}, output="orientation", covariance=False)
+    assert no_cov.covariance is None and np.array_equal(no_cov.mean, pred.mean)
