@@ -208,7 +208,8 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
     """
     K, M, t = h.shape[0], h.shape[1], c.t_out
     d = np.empty((K, t, M))  # tangent vector from the blend to y_k
-    A = np.zeros((t, t, K, M))  # transport from y_k's tangent space to the blend's
+    A_t = np.zeros((K, t, t, M))  # A_t[k, b, a] = A_k[a, b]: transport y_k -> blend
+    A = A_t.transpose(2, 1, 0, 3)  # the same memory seen as A[a, b, k, m]
     for b, y in zip(c.blocks, points, strict=True):
         blend = mean[:, b.a:b.a + b.d]
         if b.is_quat:
@@ -220,9 +221,12 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
             d[:, b.t:b.t + b.d, :] = y - blend.T
             for i in range(b.t, b.t + b.d):
                 A[i, i] = 1.0
-    AS = np.einsum("abkm,kbc->ackm", A, c.cond_cov)
-    within = np.einsum("ibkm,jbkm,km->mij", AS, A, h)
-    return within + np.einsum("km,kim,kjm->mij", h, d, d)
+    # (S_k A_kᵀ)[c, a] for all k in one batched matmul of K (t x t) @ (t x t M)
+    SA_t = np.matmul(c.cond_cov, A_t.reshape(K, t, t * M)).reshape(K, t, t, M)
+    SA_t *= h[:, None, None, :]
+    within = np.einsum("kbim,kbjm->mij", SA_t, A_t)
+    within += np.einsum("km,kim,kjm->mij", h, d, d)
+    return within
 
 
 def _exp_half_cm(U: Array) -> Array:
