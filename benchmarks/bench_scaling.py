@@ -14,8 +14,9 @@ kmeans++ initialisation, printing progress per iteration to stderr. Reported:
 - working set = peak during fit - RSS before fit.
 
 Then, at a small N in this process: the fitted log-likelihood for several
-``chunk_size`` values (must agree to 1e-10 relative) and two fits with the same
-``random_state`` (must be identical).
+``chunk_size`` values (the default, 32768, 1000, 4099 and N; must agree to 1e-10
+relative) and two fits with the same ``random_state`` and chunk size (must be
+bit-identical).
 
     python benchmarks/bench_scaling.py                  # N = 1e5, 1e6, 1e7 (several minutes)
     python benchmarks/bench_scaling.py --quick
@@ -111,14 +112,16 @@ def run_child(N: int, K: int, iters: int, blas_threads: int | None = None) -> di
 def chunk_and_determinism(N: int, K: int, iters: int) -> tuple[str, bool]:
     X = make_pose_data(N, seed=6)
     rows, lbs, models = [], [], []
-    sizes = [32_768, 1000, 4099, N]
+    default = QGMM(SPACE, K).chunk_size
+    sizes = list(dict.fromkeys([default, 32_768, 1000, 4099, N]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for cs in sizes:
             m = QGMM(SPACE, K, max_iter=iters, tol=0.0, random_state=0, chunk_size=cs).fit(X)
             lbs.append(m.lower_bound_)
             models.append(m)
-        again = QGMM(SPACE, K, max_iter=iters, tol=0.0, random_state=0).fit(X)
+        again = QGMM(SPACE, K, max_iter=iters, tol=0.0, random_state=0,
+                     chunk_size=sizes[0]).fit(X)
     ref = lbs[0]
     ok = True
     for cs, lb, m in zip(sizes, lbs, models, strict=True):
@@ -126,18 +129,19 @@ def chunk_and_determinism(N: int, K: int, iters: int) -> tuple[str, bool]:
         dm = float(np.max(np.abs(m.means_ - models[0].means_)))
         good = rel <= 1e-10
         ok &= good
-        rows.append([f"chunk_size={cs}", f"{lb:.12f}", f"{rel:.1e}", f"{dm:.1e}",
+        label = f"chunk_size={cs}" + (" (default)" if cs == default else "")
+        rows.append([label, f"{lb:.12f}", f"{rel:.1e}", f"{dm:.1e}",
                      "yes" if good else "**no**"])
     same = (np.array_equal(again.means_, models[0].means_)
             and np.array_equal(again.covariances_, models[0].covariances_)
             and np.array_equal(again.weights_, models[0].weights_)
             and again.lower_bound_ == models[0].lower_bound_)
     ok &= same
-    rows.append(["same random_state, fitted twice", f"{again.lower_bound_:.12f}",
+    rows.append([f"chunk_size={sizes[0]} again (same random_state)", f"{again.lower_bound_:.12f}",
                  f"{abs(again.lower_bound_ - ref) / abs(ref):.1e}",
                  f"{float(np.max(np.abs(again.means_ - models[0].means_))):.1e}",
                  "yes (bit-identical)" if same else "**no**"])
-    table = markdown_table(["fit", "log-likelihood", "rel. diff to chunk_size=32768",
+    table = markdown_table(["fit", "log-likelihood", f"rel. diff to chunk_size={sizes[0]}",
                             "max |Δ means|", "within 1e-10 / identical"], rows)
     return (f"\n### Chunk size and determinism (N={N}, K={K}, {iters} iterations, kmeans++ "
             f"init, random_state=0)\n\n" + table), ok
