@@ -88,7 +88,10 @@ def git_commit() -> str:
                               capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--", "qgmm"], cwd=REPO,
                                capture_output=True, text=True, check=True).stdout.strip()
-        return head + (" +uncommitted changes in qgmm/" if dirty else "")
+        core = subprocess.run(["git", "log", "-1", "--format=%h", "--", "qgmm"], cwd=REPO,
+                              capture_output=True, text=True, check=True).stdout.strip()
+        return (f"{head} (qgmm/ last changed in {core})"
+                + (" +uncommitted changes in qgmm/" if dirty else ""))
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
