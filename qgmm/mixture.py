@@ -39,7 +39,7 @@ from .tangent import Charts, exp_at
 __all__ = ["QGMM", "FitProgress", "ConvergenceWarning", "DegenerateComponentWarning"]
 
 Array = NDArray[np.float64]
-DEFAULT_CHUNK_SIZE = 4096
+DEFAULT_CHUNK_SIZE = 2048
 INIT_PARAMS = ("kmeans++", "random", "random_from_data")
 #: Largest number of samples k-means++ and Lloyd iterations look at when initialising.
 INIT_MAX_SAMPLES = 100_000
