@@ -70,6 +70,11 @@ def _mem_total_gib() -> float:
     return float("nan")
 
 
+#: The files whose speed these benchmarks measure.
+CORE_FILES = tuple(f"qgmm/{n}.py" for n in ("mixture", "regression", "tangent", "quaternion",
+                                             "gaussian", "space", "__init__"))
+
+
 def git_commit() -> str:
     """Short commit hash of the work tree, with a note if the core has local edits.
 
@@ -86,12 +91,12 @@ def git_commit() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
                               capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "qgmm"], cwd=REPO,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", *CORE_FILES], cwd=REPO,
                                capture_output=True, text=True, check=True).stdout.strip()
-        core = subprocess.run(["git", "log", "-1", "--format=%h", "--", "qgmm"], cwd=REPO,
+        core = subprocess.run(["git", "log", "-1", "--format=%h", "--", *CORE_FILES], cwd=REPO,
                               capture_output=True, text=True, check=True).stdout.strip()
-        return (f"{head} (qgmm/ last changed in {core})"
-                + (" +uncommitted changes in qgmm/" if dirty else ""))
+        return (f"{head} (EM/GMR core last changed in {core})"
+                + (" +uncommitted changes in the core" if dirty else ""))
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
