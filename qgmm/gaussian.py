@@ -86,17 +86,6 @@ def log_det_precision(prec_chol: Array, covariance_type: str) -> Array:
     return np.sum(np.log(np.diagonal(prec_chol, axis1=1, axis2=2)), axis=1)
 
 
-def log_density(Z: Array, prec_chol: Array, covariance_type: str, log_det: Array) -> Array:
-    """Log densities ``(K, n)`` of tangent vectors ``Z (K, n, D)`` under ``N(0, Σ_k)``."""
-    D = Z.shape[-1]
-    if covariance_type == "diag":
-        Y = Z * prec_chol[:, None, :]
-    else:
-        Y = np.matmul(Z, prec_chol)
-    maha = np.einsum("knd,knd->kn", Y, Y)
-    return -0.5 * (D * LOG_2PI + maha) + log_det[:, None]
-
-
 def log_density_stack(Z: Array, prec_chol: Array, covariance_type: str, log_det: Array) -> Array:
     """Log densities ``(K, n)`` of component-major tangent vectors ``Z (K, D, n)``."""
     D = Z.shape[1]
@@ -110,10 +99,3 @@ def log_density_stack(Z: Array, prec_chol: Array, covariance_type: str, log_det:
     maha *= -0.5
     maha += log_det[:, None]
     return maha
-
-
-def covariance_from_precision_cholesky(prec_chol: Array, covariance_type: str) -> Array:
-    if covariance_type == "diag":
-        return 1.0 / prec_chol**2
-    inv = np.linalg.inv(prec_chol)  # (U)^-1, small K x D x D
-    return np.swapaxes(inv, 1, 2) @ inv

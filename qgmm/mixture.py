@@ -5,7 +5,7 @@ columns of the ``Space``: Euclidean means and unit quaternions, scalar first)
 and a covariance in the joint tangent space at that mean (``tangent_dim``
 wide; the quaternion blocks are world-frame rotation vectors in radians). The
 component density is the tangent-space Gaussian ``N(z_k(x); 0, Σ_k)`` with
-``z_k(x)`` from :func:`qgmm.tangent.log_at_means`; it is a density with respect
+``z_k(x)`` from :class:`qgmm.tangent.Charts`; it is a density with respect
 to the tangent coordinates and is not renormalised on SO(3), which is harmless
 for components much narrower than a half turn.
 

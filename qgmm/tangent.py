@@ -18,28 +18,6 @@ from .space import Space
 Array = NDArray[np.float64]
 
 
-def log_at_means(space: Space, means: Array, X: Array, names: Sequence[str] | None = None) -> Array:
-    """Tangent vectors of every sample at every mean, ``(K, n, t)``.
-
-    ``means`` (K, a) and ``X`` (n, a) hold the ambient columns of ``names``
-    (default: all variables of ``space``) side by side; ``out[k, i]`` is the
-    tangent vector of ``X[i]`` at ``means[k]``. A transposed view of
-    :func:`tangent_stack`.
-    """
-    return np.swapaxes(tangent_stack(space, means, np.ascontiguousarray(X.T), names), 1, 2)
-
-
-def tangent_stack(space: Space, means: Array, XT: Array, names: Sequence[str] | None = None
-                  ) -> Array:
-    """Tangent vectors of every sample at every mean, component-major: ``(K, t, n)``.
-
-    ``XT`` is the *transposed* chunk ``(a, n)`` (one row per ambient column),
-    ``means`` is ``(K, a)``. ``out[k, :, i]`` is ``[e_i - m_k ; log_map(mu_k, q_i) ; ...]``.
-    See :class:`Charts` to reuse the per-mean set-up across chunks.
-    """
-    return Charts(space, means, names).tangent(XT)
-
-
 class Charts:
     """The tangent charts at K means, set up once and applied to many chunks.
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from qgmm import Space
 from qgmm import quaternion as Q
-from qgmm.tangent import Charts, exp_at, log_at_means, log_from
+from qgmm.tangent import Charts, exp_at, log_from
 
 
 def test_charts_equal_log_map_including_edge_cases():
@@ -36,7 +36,6 @@ def test_charts_equal_log_map_including_edge_cases():
     # a 1e-12 rad rotation keeps its digits to the rounding of the product (arccos would
     # lose half of them: an error of ~1e-8)
     assert np.abs(Z[0, 2:, -3] - np.array([1e-12, 0, 0])).max() < 1e-15
-    assert np.allclose(log_at_means(space, means, X), np.swapaxes(Z, 1, 2))
 
 
 def test_exp_at_inverts_log_from():
