@@ -142,7 +142,7 @@ def chunk_and_determinism(N: int, K: int, iters: int) -> tuple[str, bool]:
                  f"{float(np.max(np.abs(again.means_ - models[0].means_))):.1e}",
                  "yes (bit-identical)" if same else "**no**"])
     table = markdown_table(["fit", "log-likelihood", f"rel. diff to chunk_size={sizes[0]}",
-                            "max |Δ means|", "within 1e-10 / identical"], rows)
+                            "max abs diff of means", "within 1e-10 / identical"], rows)
     return (f"\n### Chunk size and determinism (N={N}, K={K}, {iters} iterations, kmeans++ "
             f"init, random_state=0)\n\n" + table), ok
 
