@@ -300,30 +300,34 @@ def _fill_matrix_cm(e: Array, out: Array) -> None:
     out[2, 2] -= yy
 
 
-def blend_quaternions(q: Array, h: Array, power_steps: int = 8) -> Array:
+def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
     """Markley average over components: ``q (K, 4, M)``, weights ``h (K, M)`` -> ``(M, 4)``.
 
-    The top eigenvector of ``Σ_k h_k q_k q_kᵀ`` by power iteration from the
-    sign-aligned weighted sum (a close start: a few steps reach machine
-    precision). Queries whose eigen-residual is still above 1e-13 (two nearly
-    equal top eigenvalues) are solved with ``eigh``. Canonical output.
+    The top eigenvector of ``S = Σ_k h_k q_k q_kᵀ`` by power iteration on ``S⁸``
+    (same eigenvectors, eigenvalue ratios to the 8th power) from the
+    sign-aligned weighted sum, a close start. Queries whose eigen-residual
+    ``|S v - (vᵀ S v) v|`` is still above 1e-12 (nearly equal top eigenvalues:
+    an ill-defined blend) are solved with ``eigh``. Canonical output.
     """
-    scatter = np.einsum("km,kim,kjm->mij", h, q, q)  # (M, 4, 4)
     M = q.shape[2]
+    scatter = np.einsum("km,kim,kjm->ijm", h, q, q)  # (4, 4, M): component-major, trace 1
     if M <= 16:  # a few queries: eigh is cheaper than the power-iteration set-up
-        return quat.markley_from_scatter(scatter)
-    ref = q[np.argmax(h, axis=0), :, np.arange(M)]  # (M, 4) the highest-weight point
-    signs = np.where(np.einsum("kim,mi->km", q, ref) < 0.0, -h, h)
-    v = np.einsum("km,kim->mi", signs, q)[:, :, None]  # (M, 4, 1)
+        return quat.markley_from_scatter(np.moveaxis(scatter, 2, 0))
+    best = np.argmax(h, axis=0)[None, None, :]  # the highest-weight point of each query
+    ref = np.take_along_axis(q, np.broadcast_to(best, (1, 4, M)), axis=0)[0]  # (4, M)
+    signs = np.where(np.einsum("kim,im->km", q, ref) < 0.0, -h, h)
+    v = np.einsum("km,kim->im", signs, q)  # (4, M)
+    power = np.einsum("ijm,jkm->ikm", scatter, scatter)
+    power = np.einsum("ijm,jkm->ikm", power, power)
+    power = np.einsum("ijm,jkm->ikm", power, power)  # S^8; entries in [0, 1] as its eigenvalues
     for _ in range(power_steps):
-        v = scatter @ v
-        v /= np.sqrt(np.einsum("mij,mij->m", v, v))[:, None, None]
-    sv = scatter @ v
-    rayleigh = np.einsum("mij,mij->m", v, sv)[:, None, None]
-    sv -= rayleigh * v
-    residual = np.sqrt(np.einsum("mij,mij->m", sv, sv))
-    v = v[:, :, 0]
-    todo = np.flatnonzero(residual > 1e-13)
+        v = np.einsum("ijm,jm->im", power, v)
+        v /= np.sqrt(np.einsum("im,im->m", v, v))
+    sv = np.einsum("ijm,jm->im", scatter, v)
+    sv -= np.einsum("im,im->m", v, sv) * v
+    residual = np.sqrt(np.einsum("im,im->m", sv, sv))
+    v = np.ascontiguousarray(v.T)  # (M, 4)
+    todo = np.flatnonzero(residual > 1e-12)
     if todo.size:
-        v[todo] = quat.markley_from_scatter(scatter[todo])
+        v[todo] = quat.markley_from_scatter(np.moveaxis(scatter[:, :, todo], 2, 0))
     return quat.canonical(v)
