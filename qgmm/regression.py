@@ -216,7 +216,7 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
             rel = _times_conj_cm(y, blend)  # y_k ⊗ conj(blend)
             rotvec_into(rel, d[:, b.t:b.t + 3, :])
             # world-chart transport y_k -> blend: rotation by half of log_map(y_k, blend)
-            _fill_matrix_cm(_half_inverse_cm(rel), A[b.t:b.t + 3, b.t:b.t + 3])
+            _transport_into(rel, A[b.t:b.t + 3, b.t:b.t + 3])
         else:
             d[:, b.t:b.t + b.d, :] = y - blend.T
             for i in range(b.t, b.t + b.d):
@@ -224,9 +224,10 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
     # (S_k A_kᵀ)[c, a] for all k in one batched matmul of K (t x t) @ (t x t M)
     SA_t = np.matmul(c.cond_cov, A_t.reshape(K, t, t * M)).reshape(K, t, t, M)
     SA_t *= h[:, None, None, :]
-    within = np.einsum("kbim,kbjm->mij", SA_t, A_t)
-    within += np.einsum("km,kim,kjm->mij", h, d, d)
-    return within
+    total = np.einsum("kbim,kbjm->mij", SA_t, A_t)
+    d_h = d * h[:, None, :]
+    total += np.einsum("kim,kjm->mij", d_h, d)
+    return total
 
 
 def _exp_half_cm(U: Array) -> Array:
@@ -245,59 +246,33 @@ def _exp_half_cm(U: Array) -> Array:
     return out
 
 
-def _half_inverse_cm(rel: Array) -> Array:
-    """``exp(-d / 2)`` for ``d = 2 log(s rel)``: the square root of the inverse rotation.
-
-    ``rel`` is component-major ``(4, K, M)``; returns ``(K, 4, M)``. With
-    ``s rel = (cos(θ/2), sin(θ/2) n)`` the result is ``(cos(θ/4), -sin(θ/4) n)``
-    ``= (c, -s v / (2c))``, ``c = sqrt((1 + |w|) / 2)``: no trigonometry.
-    """
-    w = rel[0]
-    c = np.abs(w)
-    c += 1.0
-    c *= 0.5
-    np.sqrt(c, out=c)
-    out = np.empty((w.shape[0], 4, w.shape[1]))
-    out[:, 0] = c
-    scale = np.copysign(0.5, w)
-    scale /= c
-    np.negative(scale, out=scale)
-    for i in range(3):
-        np.multiply(rel[i + 1], scale, out=out[:, i + 1])
-    return out
-
-
 def _times_conj_cm(y: Array, p: Array) -> Array:
     """``y ⊗ conj(p)`` for ``y (K, 4, M)`` and ``p (M, 4)``, component-major ``(4, K, M)``."""
-    yw, yx, yy, yz = (y[:, i] for i in range(4))
-    pw, px, py, pz = p.T  # conj(p) = (pw, -px, -py, -pz)
-    return np.stack([
-        yw * pw + yx * px + yy * py + yz * pz,
-        -yw * px + yx * pw - yy * pz + yz * py,
-        -yw * py + yx * pz + yy * pw - yz * px,
-        -yw * pz - yx * py + yy * px + yz * pw,
-    ])
+    right = np.moveaxis(quat.right_matrix(quat.conjugate(p)), 0, 2)  # (4, 4, M): x ⊗ conj(p)
+    return np.einsum("ijm,kjm->ikm", np.ascontiguousarray(right), y)
 
 
-def _fill_matrix_cm(e: Array, out: Array) -> None:
-    """Rotation matrices of component-major unit quaternions ``e (K, 4, M)`` into
-    ``out (3, 3, K, M)``."""
-    w, x, y, z = (e[:, i] for i in range(4))
-    x2, y2, z2 = 2.0 * x, 2.0 * y, 2.0 * z
-    xx, yy, zz = x * x2, y * y2, z * z2
-    xy, xz, yz, wx, wy, wz = x * y2, x * z2, y * z2, w * x2, w * y2, w * z2
-    np.subtract(1.0, yy, out=out[0, 0])
-    out[0, 0] -= zz
-    np.subtract(xy, wz, out=out[0, 1])
-    np.add(xz, wy, out=out[0, 2])
-    np.add(xy, wz, out=out[1, 0])
-    np.subtract(1.0, xx, out=out[1, 1])
-    out[1, 1] -= zz
-    np.subtract(yz, wx, out=out[1, 2])
-    np.subtract(xz, wy, out=out[2, 0])
-    np.add(yz, wx, out=out[2, 1])
-    np.subtract(1.0, xx, out=out[2, 2])
-    out[2, 2] -= yy
+def _transport_into(rel: Array, out: Array) -> None:
+    """World-chart transports from ``y_k`` to the blend, from ``rel = y_k ⊗ conj(blend)``.
+
+    ``rel`` is component-major ``(4, K, M)``; writes ``out (3, 3, K, M)``. The
+    transport is the rotation by half of ``log_map(y_k, blend) = -d``, i.e. of the
+    quaternion ``(c, -u / (2c))`` with ``u = sign(w) v`` and ``c² = (1 + |w|) / 2``;
+    its matrix simplifies to ``|w| I + u uᵀ / (1 + |w|) - [u]ₓ`` (no trigonometry).
+    """
+    w = rel[0]
+    aw = np.abs(w)
+    f = 1.0 / (1.0 + aw)
+    sign = np.copysign(1.0, w)
+    u = [rel[i + 1] * sign for i in range(3)]
+    fu = [ui * f for ui in u]
+    for i in range(3):
+        np.multiply(u[i], fu[i], out=out[i, i])
+        out[i, i] += aw
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # [u]x[i, j] = -u_k for cyclic (i, j, k)
+        pair = u[i] * fu[j]
+        np.add(pair, u[k], out=out[i, j])
+        np.subtract(pair, u[k], out=out[j, i])
 
 
 def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
