@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import multivariate_normal
 from sklearn.mixture import GaussianMixture
 
-from qgmm import QGMM, DegenerateComponentWarning, FitProgress, Space
+from qgmm import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress, Space
 from qgmm import quaternion as Q
 
 
@@ -189,7 +189,8 @@ def test_init_options_and_warm_start(pose_truth):
     for init in ("kmeans++", "random", "random_from_data"):
         m = QGMM(pose_truth.space, 3, init_params=init, random_state=0, max_iter=300).fit(X)
         assert np.isfinite(m.lower_bound_)
-    from_labels = QGMM(pose_truth.space, 3, max_iter=1).fit(X, init_labels=labels)
+    with pytest.warns(ConvergenceWarning, match="max_iter=1"):
+        from_labels = QGMM(pose_truth.space, 3, max_iter=1).fit(X, init_labels=labels)
     for k in range(3):
         members = X[labels == k]
         assert np.allclose(from_labels.means_[k, :3], members[:, :3].mean(0), atol=0.1)
