@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
-SCRIPTS = ["bench_em.py", "bench_euclidean.py", "bench_regress.py", "bench_scaling.py"]
+SCRIPTS = ["bench_em.py", "bench_euclidean.py", "bench_regress.py", "bench_scaling.py",
+           "bench_io.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
