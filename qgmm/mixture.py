@@ -14,7 +14,8 @@ iteration is two passes over the data in chunks, each summing per-chunk
 sufficient statistics (so memory stays bounded and the same code could run over
 the chunks of a distributed array):
 
-1. E-step at the current parameters: responsibilities (kept, ``(K, N)``), the
+1. E-step at the current parameters: responsibilities (kept as ``(K, N)`` up
+   to ``RESPONSIBILITY_BYTES``, recomputed in pass 2 beyond it), the
    log-likelihood, ``N_k``, weighted Euclidean sums and the 4x4 Markley scatter
    of each quaternion variable -> new weights and means.
 2. Tangent vectors about the **new** means -> second moments -> covariances.
@@ -43,6 +44,9 @@ DEFAULT_CHUNK_SIZE = 2048
 INIT_PARAMS = ("kmeans++", "random", "random_from_data")
 #: Largest number of samples k-means++ and Lloyd iterations look at when initialising.
 INIT_MAX_SAMPLES = 100_000
+#: Most memory EM keeps for the (K, N) responsibilities between its two passes;
+#: beyond it they are recomputed in pass 2 (bounded memory for any N and K).
+RESPONSIBILITY_BYTES = 2 * 2**30
 
 
 class ConvergenceWarning(UserWarning):
@@ -308,23 +312,29 @@ class QGMM:
         log_det = gaussian.log_det_precision(prec, self.covariance_type)
         log_pi = np.log(np.maximum(pi, 1e-300))
         N = X.shape[0]
-        resp = np.empty((K, N))
+        estep = _EStep(Charts(space, means), prec, log_det, log_pi, self.covariance_type)
+        # Keep the (K, N) responsibilities for pass 2 when they fit the budget;
+        # otherwise pass 2 recomputes them chunk by chunk (same numbers, more time).
+        stored = np.empty((K, N)) if K * N * 8 <= RESPONSIBILITY_BYTES else None
         stats = _MomentStats(space, K)
         ll_sum = 0.0
         worst = _WorstSamples(K)
-        charts = Charts(space, means)
         for sl in self._chunks(N):
             XT = np.ascontiguousarray(X[sl].T)
-            Z = charts.tangent(XT)
-            r = gaussian.log_density_stack(Z, prec, self.covariance_type, log_det)
-            r += log_pi[:, None]
-            log_norm = _normalize_log_in_place(r)  # r becomes the responsibilities
-            resp[:, sl] = r
+            r, log_norm = estep(XT)
+            if stored is not None:
+                stored[:, sl] = r
             w = weights[sl]
             ll_sum += float(w @ log_norm)
             stats.add_first(XT, r * w)
             worst.add(log_norm, sl.start)
         total = float(weights.sum())
+        if stored is not None:
+            def resp(sl):
+                return stored[:, sl]
+        else:
+            def resp(sl):
+                return estep(np.ascontiguousarray(X[sl].T))[0]
         new_pi, new_means, dead = stats.means(total)
         for _ in range(self.karcher_steps):
             new_means = self._karcher_step(X, weights, resp, new_means, dead)
@@ -334,13 +344,14 @@ class QGMM:
         return ll_sum / total, (new_pi, new_means, new_covs)
 
     def _covariances(self, X, weights, resp, means, nk) -> Array:
+        """Σ_k about ``means``; ``resp(slice)`` gives the (K, n) responsibilities of a chunk."""
         space, K, D = self.space, self.n_components, self.space.tangent_dim
         diag = self.covariance_type == "diag"
         second = np.zeros((K, D) if diag else (K, D, D))
         charts = Charts(space, means)
         for sl in self._chunks(X.shape[0]):
             Z = charts.tangent(np.ascontiguousarray(X[sl].T))  # (K, D, n)
-            rw = resp[:, sl] * weights[sl]
+            rw = resp(sl) * weights[sl]
             weighted = Z * rw[:, None, :]
             if diag:
                 second += np.einsum("kdn,kdn->kd", weighted, Z)
@@ -358,7 +369,7 @@ class QGMM:
         charts = Charts(space, means)
         for sl in self._chunks(X.shape[0]):
             Z = charts.tangent(np.ascontiguousarray(X[sl].T))
-            rw = resp[:, sl] * weights[sl]
+            rw = resp(sl) * weights[sl]
             first += np.einsum("kn,kdn->kd", rw, Z)
             nk += rw.sum(axis=1)
         step = first / np.maximum(nk, 1e-300)[:, None]
@@ -452,10 +463,10 @@ class QGMM:
             stats.add_first(np.ascontiguousarray(X[sl].T), resp[:, sl] * weights[sl])
         pi, fitted_means, dead = stats.means(float(weights.sum()))
         means = fitted_means if means is None else means
-        covs = self._covariances(X, weights, resp, means, stats.nk)
+        covs = self._covariances(X, weights, lambda sl: resp[:, sl], means, stats.nk)
         if dead.any():
-            spread = self._covariances(X, weights, np.ones((1, X.shape[0])), means[:1],
-                                       np.array([weights.sum()]))
+            spread = self._covariances(X, weights, lambda sl: np.ones((1, sl.stop - sl.start)),
+                                       means[:1], np.array([weights.sum()]))
             covs[dead] = spread[0]
             pi = np.where(dead, 1.0 / X.shape[0], pi)
             pi /= pi.sum()
@@ -593,6 +604,22 @@ class QGMM:
 
 
 # ---------------------------------------------------------------- helpers
+class _EStep:
+    """Responsibilities of chunks at fixed parameters (pass 1 of EM, and its recomputation)."""
+
+    def __init__(self, charts: Charts, prec: Array, log_det: Array, log_pi: Array,
+                 covariance_type: str) -> None:
+        self.charts, self.prec, self.log_det = charts, prec, log_det
+        self.log_pi, self.covariance_type = log_pi, covariance_type
+
+    def __call__(self, XT: Array) -> tuple[Array, Array]:
+        """``(r (K, n), log-likelihood (n,))`` of the transposed chunk ``XT (a, n)``."""
+        Z = self.charts.tangent(XT)
+        r = gaussian.log_density_stack(Z, self.prec, self.covariance_type, self.log_det)
+        r += self.log_pi[:, None]
+        return r, _normalize_log_in_place(r)  # r becomes the responsibilities
+
+
 def _normalize_log_in_place(log_p: Array) -> Array:
     """Turn ``(K, n)`` log joint values into responsibilities in place; return
     the ``(n,)`` log-sum-exp (log-likelihood of each sample)."""

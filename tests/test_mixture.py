@@ -298,3 +298,17 @@ def test_bad_sample_weight_and_unfitted_use():
         QGMM(Space(x=3), 2).score_samples(X)
     with pytest.raises(ValueError, match="unknown kind"):
         Space(x="quat")
+
+
+def test_recomputed_responsibilities_give_the_same_fit(pose_truth, monkeypatch):
+    # Beyond RESPONSIBILITY_BYTES, pass 2 recomputes the responsibilities instead of
+    # keeping the (K, N) array: memory stays bounded for any N and K, results are identical.
+    from qgmm import mixture
+
+    X, _ = pose_truth.sample(3000, random_state=12)
+    kept = QGMM(pose_truth.space, 3, random_state=4, karcher_steps=1).fit(X)
+    monkeypatch.setattr(mixture, "RESPONSIBILITY_BYTES", 0)
+    redone = QGMM(pose_truth.space, 3, random_state=4, karcher_steps=1).fit(X)
+    assert np.array_equal(kept.means_, redone.means_)
+    assert np.array_equal(kept.covariances_, redone.covariances_)
+    assert kept.history_ == redone.history_
