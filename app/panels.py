@@ -87,6 +87,11 @@ def _xy_scales() -> dict:
     return {"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)}
 
 
+def _xy_axes() -> tuple[uplot.Axis, ...]:
+    # a wide y axis: log-likelihood and BIC ticks have many digits (uPlot clips them)
+    return (uplot.Axis(), uplot.Axis(size=80))
+
+
 def _ll_series() -> tuple[uplot.Series, ...]:
     return (uplot.Series(label="iteration"),
             uplot.Series(label="log-likelihood", stroke="#1f77b4", width=2))
@@ -136,7 +141,7 @@ def build(server: viser.ViserServer, settings: FitSettings, choices: list[str],
         progress_text = gui.add_markdown("No fit yet.")
         ll_plot = gui.add_uplot((np.array([0.0, 1.0]), np.array([0.0, 0.0])), _ll_series(),
                                 title="log-likelihood per iteration", aspect=2.0,
-                                scales=_xy_scales())
+                                scales=_xy_scales(), axes=_xy_axes())
         with gui.add_folder("Model selection", expand_by_default=True):
             k_range = gui.add_multi_slider("K range", 1, 50, 1, (1, 12), min_range=1)
             select = gui.add_button("Select K by BIC", icon=viser.Icon.CHART_LINE)
@@ -146,7 +151,8 @@ def build(server: viser.ViserServer, settings: FitSettings, choices: list[str],
                  uplot.Series(label="BIC", stroke="#d62728", width=2),
                  uplot.Series(label="best", stroke="#2ca02c", width=0,
                               points=uplot.Series_Points(show=True, size=12, fill="#2ca02c"))),
-                title="BIC against K (lower is better)", aspect=2.0, scales=_xy_scales())
+                title="BIC against K (lower is better)", aspect=2.0, scales=_xy_scales(),
+                axes=_xy_axes())
             bic_text = gui.add_markdown("")
     with tabs.add_tab("View"):
         show_points = gui.add_checkbox("Data points", True)
