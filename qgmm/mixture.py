@@ -157,6 +157,31 @@ class QGMM:
         self.verbose = verbose
         self._check_params()
 
+    # ------------------------------------------------------------ params
+    _PARAM_NAMES = ("space", "n_components", "covariance_type", "reg_covar", "tol", "max_iter",
+                    "n_init", "init_params", "weights_init", "means_init", "warm_start",
+                    "random_state", "chunk_size", "karcher_steps", "verbose")
+
+    def get_params(self, deep: bool = True) -> dict:
+        """The constructor arguments (scikit-learn's estimator protocol: ``clone`` works)."""
+        return {name: getattr(self, name) for name in self._PARAM_NAMES}
+
+    def set_params(self, **params) -> QGMM:
+        """Change constructor arguments (checked at once); returns ``self``."""
+        unknown = sorted(set(params) - set(self._PARAM_NAMES))
+        if unknown:
+            raise ValueError(f"unknown parameters {unknown}; QGMM takes {list(self._PARAM_NAMES)}")
+        previous = {name: getattr(self, name) for name in params}
+        for name, value in params.items():
+            setattr(self, name, value)
+        try:
+            self._check_params()
+        except ValueError:
+            for name, value in previous.items():  # a rejected change leaves the model as it was
+                setattr(self, name, value)
+            raise
+        return self
+
     # ------------------------------------------------------------ checking
     def _check_params(self) -> None:
         if not isinstance(self.space, Space):

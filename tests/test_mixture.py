@@ -312,3 +312,19 @@ def test_recomputed_responsibilities_give_the_same_fit(pose_truth, monkeypatch):
     assert np.array_equal(kept.means_, redone.means_)
     assert np.array_equal(kept.covariances_, redone.covariances_)
     assert kept.history_ == redone.history_
+
+
+def test_estimator_protocol_get_set_params_and_clone(pose_truth):
+    from sklearn.base import clone
+
+    model = QGMM(pose_truth.space, 3, reg_covar=1e-5, random_state=2)
+    copy = clone(model)
+    assert copy is not model and copy.get_params() == model.get_params()
+    X, _ = pose_truth.sample(500, random_state=1)
+    assert np.array_equal(copy.fit(X).means_, model.fit(X).means_)
+    assert model.set_params(n_components=2).n_components == 2
+    with pytest.raises(ValueError, match="unknown parameters \\['components'\\]"):
+        model.set_params(components=2)
+    with pytest.raises(ValueError, match="covariance_type"):
+        model.set_params(covariance_type="tied")
+    assert model.covariance_type == "full"
