@@ -222,3 +222,14 @@ def test_cli_rejects_bad_arguments(capsys):
         run_experiment("nonsense")
     with pytest.raises(ValueError, match="unknown rotation path"):
         rotation.true_rotation("spiral", np.zeros(2))
+
+
+def test_missing_matplotlib_is_a_one_line_error_before_the_run(monkeypatch, capsys, tmp_path):
+    import sys
+
+    from qgmm.experiments.__main__ import main
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    assert main(["rotation", "--quick", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'qgmm[experiments]'" in err and not list(tmp_path.iterdir())

@@ -27,6 +27,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.samples is not None and args.samples < 1000:
         parser.error("--samples must be at least 1000")
+    try:  # fail before the run, not after it, when the figures cannot be drawn
+        import matplotlib  # noqa: F401
+    except ImportError:
+        print("python -m qgmm.experiments: error: the figures need matplotlib: "
+              "pip install 'qgmm[experiments]'", file=sys.stderr)
+        return 2
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     command = "python -m qgmm.experiments " + " ".join(shlex.quote(a) for a in
                                                        (argv if argv is not None else sys.argv[1:]))
