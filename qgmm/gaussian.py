@@ -99,3 +99,16 @@ def log_density_stack(Z: Array, prec_chol: Array, covariance_type: str, log_det:
     maha *= -0.5
     maha += log_det[:, None]
     return maha
+
+
+def normalize_log_in_place(log_p: Array) -> Array:
+    """Turn ``(K, n)`` log joint values into responsibilities in place; return
+    the ``(n,)`` log-sum-exp (log-likelihood of each sample)."""
+    top = np.max(log_p, axis=0)
+    top = np.where(np.isfinite(top), top, 0.0)
+    log_p -= top
+    np.exp(log_p, out=log_p)
+    total = np.sum(log_p, axis=0)
+    log_p /= total
+    with np.errstate(divide="ignore"):
+        return np.log(total) + top

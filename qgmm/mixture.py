@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 from . import gaussian
 from . import quaternion as quat
@@ -431,7 +430,7 @@ class QGMM:
         return total / float(weights.sum())
 
     def _log_norm(self, X, pi, means, prec) -> Array:
-        return _normalize_log_in_place(self._log_joint(X, pi, means, prec))
+        return gaussian.normalize_log_in_place(self._log_joint(X, pi, means, prec))
 
     def _log_joint(self, X, pi, means, prec) -> Array:
         """``(K, n)`` values ``log pi_k + log N(z_k(x); 0, Σ_k)``."""
@@ -509,7 +508,7 @@ class QGMM:
     def score_samples(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Log density of each sample, ``(N,)``, w.r.t. the tangent coordinates
         (Lebesgue measure on the Euclidean columns and on rotation vectors)."""
-        return logsumexp(self._log_joint_all(self._validate(X)), axis=0)
+        return gaussian.normalize_log_in_place(self._log_joint_all(self._validate(X)))
 
     def score(self, X: ArrayLike | Mapping[str, ArrayLike],
               sample_weight: ArrayLike | None = None) -> float:
@@ -520,8 +519,9 @@ class QGMM:
 
     def predict_proba(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Posterior probability of each component for each sample, ``(N, K)``."""
-        log_joint = self._log_joint_all(self._validate(X))
-        return np.exp(log_joint - logsumexp(log_joint, axis=0)).T
+        resp = self._log_joint_all(self._validate(X))
+        gaussian.normalize_log_in_place(resp)
+        return resp.T
 
     def predict(self, X: ArrayLike | Mapping[str, ArrayLike]) -> NDArray[np.intp]:
         """Most likely component of each sample, ``(N,)``."""
@@ -642,20 +642,7 @@ class _EStep:
         Z = self.charts.tangent(XT)
         r = gaussian.log_density_stack(Z, self.prec, self.covariance_type, self.log_det)
         r += self.log_pi[:, None]
-        return r, _normalize_log_in_place(r)  # r becomes the responsibilities
-
-
-def _normalize_log_in_place(log_p: Array) -> Array:
-    """Turn ``(K, n)`` log joint values into responsibilities in place; return
-    the ``(n,)`` log-sum-exp (log-likelihood of each sample)."""
-    top = np.max(log_p, axis=0)
-    top = np.where(np.isfinite(top), top, 0.0)
-    log_p -= top
-    np.exp(log_p, out=log_p)
-    total = np.sum(log_p, axis=0)
-    log_p /= total
-    with np.errstate(divide="ignore"):
-        return np.log(total) + top
+        return r, gaussian.normalize_log_in_place(r)  # r becomes the responsibilities
 
 
 def _check_int(name: str, value, minimum: int) -> None:

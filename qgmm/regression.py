@@ -85,7 +85,7 @@ class _Conditioner:
     out_space: Space
     log_pi: Array  # (K,)
     charts_in: Charts  # tangent charts at the input means
-    prec_in_t: Array  # (K, t_in, t_in) transposed precision Cholesky of Σ_II
+    prec_in: Array  # (K, t_in, t_in) precision Cholesky of Σ_II
     log_det_in: Array  # (K,)
     gain: Array  # (K, t_out, t_in) = Σ_OI Σ_II⁻¹
     cond_cov: Array  # (K, t_out, t_out)
@@ -125,7 +125,7 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     result = _Conditioner(
         inputs, outputs, space.subspace(outputs), log_pi,
         Charts(space, model.means_[:, space.ambient_index(inputs)], inputs),
-        np.ascontiguousarray(np.swapaxes(prec, 1, 2)), gaussian.log_det_precision(prec, "full"),
+        prec, gaussian.log_det_precision(prec, "full"),
         np.ascontiguousarray(np.swapaxes(gain_t, 1, 2)), cond, tuple(blocks), a, t,
     )
     if len(cache) > 32:
@@ -173,15 +173,9 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
 def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
     """One batch of queries ``X (M, a_in)``; all intermediates are component-major."""
     Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, M)
-    Y = np.matmul(c.prec_in_t, Z)
-    Y *= Y
-    log_joint = -0.5 * (Y.sum(axis=1) + Z.shape[1] * gaussian.LOG_2PI)
-    log_joint += (c.log_det_in + c.log_pi)[:, None]
-    top = np.max(log_joint, axis=0)
-    h = np.exp(log_joint - top)  # (K, M)
-    total = h.sum(axis=0)
-    h /= total
-    log_density = top + np.log(total)
+    h = gaussian.log_density_stack(Z, c.prec_in, "full", c.log_det_in)
+    h += c.log_pi[:, None]
+    log_density = gaussian.normalize_log_in_place(h)  # h becomes the responsibilities (K, M)
     U = np.matmul(c.gain, Z)  # (K, t_out, M) conditional tangent means u_k
     M = X.shape[0]
     mean = np.empty((M, c.a_out))
