@@ -423,24 +423,18 @@ class QGMM:
 
     def _mean_log_likelihood(self, X, weights, params) -> float:
         pi, means, covs = params
-        prec = gaussian.precision_cholesky(covs, self.covariance_type)
+        estep = self._scorer(pi, means, gaussian.precision_cholesky(covs, self.covariance_type))
         total = 0.0
         for sl in self._chunks(X.shape[0]):
-            total += float(weights[sl] @ self._log_norm(X[sl], pi, means, prec))
+            total += float(weights[sl] @ estep(np.ascontiguousarray(X[sl].T))[1])
         return total / float(weights.sum())
 
-    def _log_norm(self, X, pi, means, prec) -> Array:
-        return gaussian.normalize_log_in_place(self._log_joint(X, pi, means, prec))
-
-    def _log_joint(self, X, pi, means, prec) -> Array:
-        """``(K, n)`` values ``log pi_k + log N(z_k(x); 0, Σ_k)``."""
-        log_det = gaussian.log_det_precision(prec, self.covariance_type)
-        Z = Charts(self.space, means).tangent(np.ascontiguousarray(X.T))
+    def _scorer(self, pi, means, prec) -> _EStep:
+        """The E-step at given parameters, set up once for all chunks."""
         with np.errstate(divide="ignore"):
             log_pi = np.log(pi)
-        out = gaussian.log_density_stack(Z, prec, self.covariance_type, log_det)
-        out += log_pi[:, None]
-        return out
+        log_det = gaussian.log_det_precision(prec, self.covariance_type)
+        return _EStep(Charts(self.space, means), prec, log_det, log_pi, self.covariance_type)
 
     # ------------------------------------------------------ initialisation
     def _initialize(self, X, weights, rng, init_labels):
@@ -499,10 +493,10 @@ class QGMM:
     # -------------------------------------------------------------- scoring
     def _log_joint_all(self, X: Array) -> Array:
         self._check_fitted()
+        estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
         out = np.empty((self.n_components, X.shape[0]))
         for sl in self._chunks(X.shape[0]):
-            out[:, sl] = self._log_joint(X[sl], self.weights_, self.means_,
-                                         self.precisions_cholesky_)
+            out[:, sl] = estep.log_joint(np.ascontiguousarray(X[sl].T))
         return out
 
     def score_samples(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
@@ -637,11 +631,16 @@ class _EStep:
         self.charts, self.prec, self.log_det = charts, prec, log_det
         self.log_pi, self.covariance_type = log_pi, covariance_type
 
+    def log_joint(self, XT: Array) -> Array:
+        """``(K, n)`` values ``log pi_k + log N(z_k(x); 0, Σ_k)`` of the transposed chunk."""
+        out = gaussian.log_density_stack(self.charts.tangent(XT), self.prec,
+                                         self.covariance_type, self.log_det)
+        out += self.log_pi[:, None]
+        return out
+
     def __call__(self, XT: Array) -> tuple[Array, Array]:
         """``(r (K, n), log-likelihood (n,))`` of the transposed chunk ``XT (a, n)``."""
-        Z = self.charts.tangent(XT)
-        r = gaussian.log_density_stack(Z, self.prec, self.covariance_type, self.log_det)
-        r += self.log_pi[:, None]
+        r = self.log_joint(XT)
         return r, gaussian.normalize_log_in_place(r)  # r becomes the responsibilities
 
 

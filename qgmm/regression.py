@@ -33,7 +33,7 @@ from .tangent import Charts, rotvec_into
 
 Array = NDArray[np.float64]
 
-#: Queries per batch inside ``regress``: bounds the (K, M, d, d) temporaries.
+#: Queries per batch inside ``regress``: bounds the (K, t, t, M) temporaries.
 QUERY_CHUNK = 2048
 
 
@@ -196,9 +196,9 @@ def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
 def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> Array:
     """``Σ_k h_k (A_k S_k A_kᵀ + d_k d_kᵀ)`` per query, ``(M, t, t)``.
 
-    Component-major throughout: ``d`` is ``(K, t, M)`` and the transports
-    ``A`` are ``(t, t, K, M)``, so every product is one einsum over long
-    contiguous rows instead of millions of 3x3 matmuls.
+    Component-major throughout: ``d`` is ``(K, t, M)`` and the transports are
+    stored transposed as ``(K, t, t, M)``, so every product is one batched matmul
+    or einsum over long contiguous rows instead of millions of 3x3 matmuls.
     """
     K, M, t = h.shape[0], h.shape[1], c.t_out
     d = np.empty((K, t, M))  # tangent vector from the blend to y_k
