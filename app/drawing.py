@@ -11,6 +11,7 @@ import colorsys
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 from numpy.typing import NDArray
 
 from qgmm import QGMM, gaussian
@@ -18,6 +19,9 @@ from qgmm import quaternion as quat
 
 Array = NDArray[np.float64]
 
+_CYL = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=10)  # along z, centred
+CYLINDER_V = np.asarray(_CYL.vertices, np.float32)
+CYLINDER_F = np.asarray(_CYL.faces, np.uint32)
 #: Opacity of the 1, 2 and 3 sigma ellipsoid shells.
 SIGMA_OPACITY = {1: 0.45, 2: 0.22, 3: 0.12}
 AXIS_RGB = np.array([[230, 60, 60], [60, 180, 60], [60, 90, 230]], dtype=np.uint8)
@@ -194,3 +198,35 @@ def sigma_angle_deg(cov_rot: Array) -> float:
 def sigma_length(cov_pos: Array) -> float:
     """1-sigma length (m) along the widest axis of a position covariance (m²)."""
     return float(np.sqrt(max(np.linalg.eigvalsh(cov_pos)[-1], 0.0)))
+
+
+def cylinder_instances(segments: np.ndarray, radius: float) -> dict[str, np.ndarray]:
+    """Batched-instance props of unit cylinders spanning ``segments (S, 2, 3)``."""
+    a, b = segments[:, 0], segments[:, 1]
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    z = d / np.maximum(length, 1e-12)[:, None]
+    # rotation taking +z to each direction (half-way quaternion; z = -z: about x)
+    w = 1.0 + z[:, 2]
+    xyz = np.stack([-z[:, 1], z[:, 0], np.zeros(len(z))], axis=1)
+    q = np.concatenate([w[:, None], xyz], axis=1)
+    flip = w < 1e-9
+    q[flip] = [0.0, 1.0, 0.0, 0.0]
+    q = quat.canonical(q / np.linalg.norm(q, axis=1, keepdims=True))
+    scales = np.stack([np.full(len(d), radius), np.full(len(d), radius), length], axis=1)
+    return {"wxyzs": q.astype(np.float32), "positions": ((a + b) / 2).astype(np.float32),
+            "scales": scales.astype(np.float32)}
+
+
+def axes_instances(positions: Array, wxyz: Array, length: float, radius: float
+                   ) -> dict[str, np.ndarray]:
+    """Cylinder instances drawing frames: for ``M`` poses, their x, y, z axes (red, green,
+    blue) of ``length`` m as ``3 M`` cylinders (``wxyzs, positions, scales, colors``)."""
+    positions = np.asarray(positions, float).reshape(-1, 3)
+    R = quat.to_matrix(np.asarray(wxyz, float).reshape(-1, 4))  # columns = axes
+    ends = positions[:, None, :] + length * np.swapaxes(R, -1, -2)  # (M, 3 axes, 3)
+    starts = np.broadcast_to(positions[:, None, :], ends.shape)
+    segs = np.stack([starts, ends], axis=-2).reshape(-1, 2, 3)
+    out = cylinder_instances(segs, radius)
+    out["colors"] = np.tile(AXIS_RGB, (len(positions), 1))
+    return out

@@ -10,6 +10,7 @@ overwrites a newer one.
 
 from __future__ import annotations
 
+import copy
 import threading
 import time
 import traceback
@@ -141,12 +142,22 @@ class Worker:
 
 
 def run_fit(settings: FitSettings, space: Space, X: np.ndarray, ctx: JobContext,
-            on_progress: Callable[[FitProgress, QGMM], None] | None = None
-            ) -> tuple[QGMM, FitRecord]:
+            on_progress: Callable[[FitProgress, QGMM], None] | None = None,
+            start: QGMM | None = None) -> tuple[QGMM, FitRecord]:
     """Fit a QGMM to ``X`` with ``settings``; ``on_progress(progress, model)`` after each EM
-    iteration. Raises :class:`Cancelled` when the job went stale, ``ValueError`` with a
-    readable message when the fit cannot run (e.g. fewer samples than components)."""
-    model = settings.make_model(space)
+    iteration. ``start``: continue EM from this model (same space and K; up to
+    ``settings.max_iter`` more iterations). Raises :class:`Cancelled` when the job went stale,
+    ``ValueError`` with a readable message when the fit cannot run (e.g. fewer samples than
+    components)."""
+    if start is not None:
+        if tuple(start.space.names) != tuple(space.names):
+            raise ValueError(f"cannot continue a model over {list(start.space.names)} on "
+                             f"{list(space.names)}: press Fit")
+        model = copy.deepcopy(start)
+        model.set_params(warm_start=True, max_iter=int(settings.max_iter), tol=settings.tol)
+        settings = settings.with_k(start.n_components)
+    else:
+        model = settings.make_model(space)
     if X.shape[0] < settings.n_components:
         raise ValueError(f"{X.shape[0]} samples are fewer than the {settings.n_components} "
                          "components asked for")
@@ -183,29 +194,74 @@ def run_fit(settings: FitSettings, space: Space, X: np.ndarray, ctx: JobContext,
     return model, record
 
 
+@dataclass(frozen=True)
+class Selection:
+    """Outcome of :func:`select_components`: ``(K, BIC)`` of every K fitted, the best model
+    and its record, the K range asked for, and whether the best K is still at the upper edge
+    of what was fitted (BIC may fall further)."""
+
+    scores: list[tuple[int, float]]
+    model: QGMM
+    record: FitRecord
+    asked: tuple[int, int]
+    at_edge: bool
+
+    @property
+    def best(self) -> tuple[int, float]:
+        return min(self.scores, key=lambda s: s[1])
+
+    @property
+    def extended(self) -> bool:
+        return self.scores[-1][0] > self.asked[1]
+
+    def summary(self) -> str:
+        k, bic = self.best
+        text = f"Best K = {k} (BIC {bic:.6g})"
+        last = self.scores[-1][0]
+        if self.extended:
+            text += (f"; the best K was at the top of {self.asked[0]}..{self.asked[1]}, so the "
+                     f"search went on to K = {last}")
+        if self.at_edge:
+            text += (f". **K = {k} is the largest K fitted: BIC may still fall for larger K**"
+                     " (raise the K range)")
+        return text
+
+
 def select_components(settings: FitSettings, space: Space, X: np.ndarray, ks: range,
                       ctx: JobContext,
                       on_result: Callable[[int, float, list[tuple[int, float]]], None] | None
-                      = None) -> tuple[list[tuple[int, float]], QGMM, FitRecord]:
+                      = None, extend_to: int | None = None, patience: int = 2) -> Selection:
     """Fit every K in ``ks`` and score it by BIC (lower is better).
 
-    Returns the ``(K, BIC)`` list, the best model and its record; ``on_result(K, bic,
-    so_far)`` after each K. Ks with fewer samples than components are skipped.
+    When the best K is among the last ``patience`` Ks of the range, the search goes on
+    (K + 1, K + 2, ... up to ``extend_to``) until ``patience`` Ks past the best are worse, so
+    the minimum is never silently the top of the range. ``on_result(K, bic, so_far)`` after
+    each K. Ks with more components than samples are skipped.
     """
     scores: list[tuple[int, float]] = []
     best: tuple[float, QGMM, FitRecord] | None = None
-    for k in ks:
+
+    def fit(k: int) -> None:
+        nonlocal best
         ctx.check()
-        if k > X.shape[0]:
-            break
-        s = FitSettings(**{**settings.__dict__, "n_components": int(k)})
-        model, record = run_fit(s, space, X, ctx)
-        bic = model.bic(X)
-        scores.append((int(k), float(bic)))
+        model, record = run_fit(settings.with_k(k), space, X, ctx)
+        bic = float(model.bic(X))
+        scores.append((int(k), bic))
         if best is None or bic < best[0]:
             best = (bic, model, record)
         if on_result is not None:
-            on_result(int(k), float(bic), list(scores))
+            on_result(int(k), bic, list(scores))
+
+    for k in ks:
+        if k > X.shape[0]:
+            break
+        fit(k)
     if best is None:
         raise ValueError("no K in the range could be fitted")
-    return scores, best[1], best[2]
+    top = min(X.shape[0], int(extend_to if extend_to is not None else ks.stop - 1))
+    k = scores[-1][0]
+    while best[1].n_components > k - patience and k < top:
+        k += 1
+        fit(k)
+    at_edge = best[1].n_components == scores[-1][0]
+    return Selection(scores, best[1], best[2], (ks.start, ks.stop - 1), at_edge)

@@ -24,6 +24,8 @@ from numpy.typing import NDArray
 from qgmm import QGMM
 
 from .drawing import sigma_angle_deg, sigma_length
+from .modes import Modes, conditional_modes, mode_warning
+from .readouts import orientation_lines, orientation_text, position_text
 
 Array = NDArray[np.float64]
 
@@ -85,6 +87,19 @@ class QueryResult:
     draw_wxyz: Array | None  # its orientation, when there is one
     cov_position: Array | None  # (3, 3) m²
     cov_rotation: Array | None  # (3, 3) rad²
+    modes: Modes | None = None  # the conditional's significant modes (output orientation)
+    time_origin: float | None = None  # absolute seconds of t = 0, for the readout
+
+    @property
+    def label(self) -> str:
+        """Short scene label of the answer."""
+        what = {POS_TO_ORI: "regressed orientation", ORI_TO_POS: "regressed position",
+                TIME_TO_POSE: "regressed pose"}.get(self.mode, "query")
+        if self.outside:
+            what += " (outside)"
+        elif self.modes is not None and mode_warning(self) is not None:
+            what += " (multimodal)"
+        return what
 
     @property
     def outside(self) -> bool:
@@ -102,6 +117,7 @@ class QueryResult:
             "responsibilities": self.responsibilities.tolist(),
             "log_density": self.log_density,
             "density_percentile_of_data": self.percentile,
+            "modes": None if self.modes is None else self.modes.to_dict(),
         }
 
     def to_json(self) -> bytes:
@@ -109,7 +125,8 @@ class QueryResult:
 
 
 def run_query(model: QGMM, mode: str, position: Array, wxyz: Array, time: float,
-              reference: Array | None = None) -> QueryResult:
+              reference: Array | None = None, time_origin: float | None = None
+              ) -> QueryResult:
     """Answer a query in ``mode`` at the gizmo's ``position`` (m), ``wxyz`` and ``time``.
 
     ``reference`` is the sorted log density of the data under the same inputs'
@@ -149,37 +166,46 @@ def run_query(model: QGMM, mode: str, position: Array, wxyz: Array, time: float,
     pct = None
     if reference is not None and len(reference):
         pct = float(100.0 * np.searchsorted(reference, logd) / len(reference))
+    modes = conditional_modes(model, inputs, outs) if "orientation" in outs else None
     return QueryResult(mode, inputs, outs, mean, cov, resp, logd, pct,
                        np.asarray(draw_pos, float), None if draw_wxyz is None
-                       else np.asarray(draw_wxyz, float), cov_p, cov_r)
+                       else np.asarray(draw_wxyz, float), cov_p, cov_r, modes, time_origin)
 
 
 def readout(result: QueryResult, region: str = "the data", top: int = 3) -> str:
-    """Markdown readout: inputs, the regressed value, its 1-sigma size, the responsibilities
-    and the density compared with the data."""
-    lines = [f"**{result.mode}**"]
+    """Markdown readout: inputs, the regressed value (quaternion, roll/pitch/yaw and
+    axis-angle in degrees), its 1-sigma size, the conditional's modes with a warning when the
+    blended answer is not representative, the responsibilities and the density."""
+    lines = [f"**{result.mode}**", ""]
     ins = []
     for n, v in result.inputs.items():
         v = np.atleast_1d(v)
         if n == "time":
-            ins.append(f"t = {v[0]:.3f}")
+            ins.append(f"t = {v[0]:.3f} s")
         elif n == "position":
-            ins.append("position (" + ", ".join(f"{x:.3f}" for x in v) + ") m")
+            ins.append("position " + position_text(v))
         else:
-            ins.append("orientation [" + ", ".join(f"{x:.3f}" for x in v) + "]")
-    lines.append("")
-    lines.append("Given " + "; ".join(ins) + ".")
-    lines.append("")
+            ins.append("orientation " + orientation_text(v))
+    lines += ["Given " + "; ".join(ins) + ".", ""]
+    warning = mode_warning(result)
+    if warning is not None:
+        lines += [f"⚠ **{warning}**", ""]
     if "orientation" in result.mean:
         q = result.mean["orientation"]
-        lines.append("- Quaternion [w, x, y, z]: [" + ", ".join(f"{x:.3f}" for x in q) + "]")
+        lines += orientation_lines(q)
         lines.append(f"- 1σ angle: {sigma_angle_deg(result.cov_rotation):.2f}° (widest axis)")
     if "position" in result.mean:
-        p = result.mean["position"]
-        lines.append("- Position: (" + ", ".join(f"{x:.3f}" for x in p) + ") m")
-        lines.append(f"- 1σ length: {100 * sigma_length(result.cov_position):.2f} cm")
+        lines.append("- Position: " + position_text(result.mean["position"]))
+        lines.append(f"- 1σ length: {1000 * sigma_length(result.cov_position):.1f} mm "
+                     "(widest axis)")
     if "time" in result.mean:
-        lines.append(f"- Time: {float(np.atleast_1d(result.mean['time'])[0]):.3f}")
+        lines.append(f"- Time: {float(np.atleast_1d(result.mean['time'])[0]):.3f} s")
+    if result.modes is not None and len(result.modes.weights) > 1:
+        lines.append("- Modes (weight, orientation, 1σ):")
+        for w, q, s in zip(result.modes.weights, result.modes.wxyz, result.modes.sigma_deg,
+                           strict=True):
+            lines.append(f"  - {100 * w:.0f}%: {orientation_text(q).split(' · q ')[0]}, "
+                         f"1σ {s:.1f}°")
     order = np.argsort(result.responsibilities)[::-1][:top]
     lines.append("- Responsibilities: " + " · ".join(
         f"#{k} {result.responsibilities[k]:.2f}" for k in order))
@@ -189,6 +215,8 @@ def readout(result: QueryResult, region: str = "the data", top: int = 3) -> str:
             share = "all" if result.percentile == 0 else f"{100 - result.percentile:.1f}%"
             dens += f", **outside {region}** (lower than at {share} of its points)"
         else:
-            dens += f", higher than {result.percentile:.0f}% of {region}"
+            dens += f", inside {region} (higher than at {result.percentile:.0f}% of its points)"
     lines.append(dens)
+    if result.time_origin is not None and "time" in result.inputs:
+        lines.append(f"- t = 0 is the first sample (absolute {result.time_origin:.3f} s)")
     return "\n".join(lines)

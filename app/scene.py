@@ -11,7 +11,6 @@ sees the same scene (and a new tab gets it on connect).
 from __future__ import annotations
 
 import threading
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +21,7 @@ import viser
 from . import drawing
 from .drawing import ComponentGlyphs, Extent
 from .query import QueryResult
+from .robot_view import RobotView
 
 _SPHERE = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
 _SPHERE_V = np.asarray(_SPHERE.vertices, dtype=np.float32)
@@ -30,18 +30,20 @@ _SPHERE_F = np.asarray(_SPHERE.faces, dtype=np.uint32)
 
 @dataclass(frozen=True)
 class ViewSettings:
-    """View panel toggles and sizes (sizes are factors on the defaults from :class:`Extent`)."""
+    """View tab toggles and sizes (sizes are factors on the defaults from :class:`Extent`).
+    The defaults keep the scene light: few small points, 1σ shells, no per-point frames."""
 
     show_points: bool = True
     point_size: float = 1.0
-    show_data_frames: bool = True
+    show_data_frames: bool = False
     data_frames: int = 100
     show_means: bool = True
     mean_size: float = 1.0
-    sigmas: tuple[int, ...] = (2,)
-    show_orientation_uncertainty: bool = True
+    sigmas: tuple[int, ...] = (1,)
+    show_orientation_uncertainty: bool = False
     uncertainty_samples: int = 12
     show_robot: bool = True
+    highlight: int | None = None
 
 
 class SceneView:
@@ -55,7 +57,7 @@ class SceneView:
         self.view = ViewSettings()
         self._points: Any = None
         self._points_key: Any = None
-        self.urdf: Any = None
+        self.robot = RobotView(server)
         self.scene.set_up_direction("+z")
         self.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1,
                             plane="xy", section_size=0.5)
@@ -122,24 +124,48 @@ class SceneView:
                 axes_length=length, axes_radius=0.04 * length)
 
     # ---------------------------------------------------------------- model
+    def mean_length(self, k: int) -> float:
+        """Mean-frame axis length (m): a tenth of the data's size at K <= 8, shrinking as
+        1/sqrt(K) above, so K = 25 frames still stand apart."""
+        return self.extent.mean_axes * self.view.mean_size * float(np.sqrt(8.0 / max(k, 8)))
+
     def draw_model(self, glyphs: ComponentGlyphs | None) -> None:
-        """Component means as frames, position ellipsoids, faint sampled frames."""
+        """Component means (frames and a ball in the component's colour), position
+        ellipsoids, faint sampled frames; the highlighted component stands out."""
         with self.server.atomic(), self.lock:
             if glyphs is None:
-                for name in ("/model/means", "/model/ellipsoids", "/model/uncertainty"):
+                for name in ("/model/means", "/model/markers", "/model/ellipsoids",
+                             "/model/uncertainty", "/model/label"):
                     self._remove(name)
                 return
-            view, ext = self.view, self.extent
-            length = ext.mean_axes * view.mean_size
+            view = self.view
+            K = len(glyphs.weights)
+            hl = view.highlight if view.highlight is not None and view.highlight < K else None
+            length = self.mean_length(K)
             if glyphs.wxyz is not None and view.show_means:
+                scales = np.ones(K)
+                if hl is not None:
+                    scales[hl] = 1.8
                 self.scene.add_batched_axes(
                     "/model/means", batched_wxyzs=glyphs.wxyz, batched_positions=glyphs.centers,
-                    axes_length=length, axes_radius=0.07 * length)
+                    batched_scales=scales, axes_length=length, axes_radius=0.06 * length)
             else:
                 self._remove("/model/means")
+            ball = np.full((K, 3), 0.16 * length, np.float32)
+            if hl is not None:
+                ball[hl] *= 1.8
+            self.scene.add_batched_meshes_simple(
+                "/model/markers", _SPHERE_V, _SPHERE_F,
+                batched_wxyzs=np.tile(np.array([1, 0, 0, 0], np.float32), (K, 1)),
+                batched_positions=glyphs.centers.astype(np.float32), batched_scales=ball,
+                batched_colors=glyphs.colors, cast_shadow=False, receive_shadow=False,
+                lod="off")
             if glyphs.cov_position is not None and view.sigmas:
                 e = drawing.ellipsoids(glyphs.centers, glyphs.cov_position, view.sigmas,
                                        glyphs.colors)
+                if hl is not None:
+                    mine = np.tile(np.arange(K) == hl, len(view.sigmas))
+                    e["opacities"] = np.where(mine, 0.55, 0.04)
                 self.scene.add_batched_meshes_simple(
                     "/model/ellipsoids", _SPHERE_V, _SPHERE_F, batched_wxyzs=e["wxyzs"],
                     batched_positions=e["positions"], batched_scales=e["scales"],
@@ -147,6 +173,12 @@ class SceneView:
                     cast_shadow=False, receive_shadow=False, lod="off")
             else:
                 self._remove("/model/ellipsoids")
+            if hl is not None:
+                self.scene.add_label("/model/label", f"component #{hl}",
+                                     position=tuple(float(v) for v in glyphs.centers[hl]),
+                                     anchor="bottom-left")
+            else:
+                self._remove("/model/label")
             if glyphs.wxyz is not None and glyphs.cov_rotation is not None \
                     and view.show_orientation_uncertainty and view.uncertainty_samples > 0:
                 segs, cols = drawing.sampled_frames(glyphs.centers, glyphs.wxyz,
@@ -160,80 +192,77 @@ class SceneView:
     # ---------------------------------------------------------------- query
     def add_gizmo(self, kind: str, position: np.ndarray, wxyz: np.ndarray
                   ) -> viser.TransformControlsHandle:
-        """The query gizmo: ``kind`` "translate", "rotate" or "both"."""
+        """The query gizmo: ``kind`` "translate", "rotate" or "both" (thin, so the answer
+        drawn at the same place stays visible)."""
         with self.lock:
             return self.scene.add_transform_controls(
-                "/query/gizmo", scale=max(0.25 * self.extent.size, 0.02),
+                "/query/gizmo", scale=max(0.2 * self.extent.size, 0.02),
                 disable_rotations=kind == "translate",
                 disable_axes=kind == "rotate", disable_sliders=kind == "rotate",
-                depth_test=False, line_width=3.0,
+                depth_test=False, line_width=2.0, opacity=0.8,
                 position=tuple(float(v) for v in position),
                 wxyz=tuple(float(v) for v in wxyz))
 
     def draw_query(self, result: QueryResult | None) -> None:
-        """The regressed frame at the query, its 1-sigma ellipsoid and faint sampled frames."""
+        """The answer, the most prominent thing in the scene: thick axes (tubes) with a
+        label, its 1σ ellipsoid, the conditional's modes as frames whose opacity follows
+        their weight, and faint sampled frames."""
+        names = ("/query/result", "/query/marker", "/query/label", "/query/ellipsoid",
+                 "/query/uncertainty", "/query/modes")
         with self.server.atomic(), self.lock:
             if result is None:
-                for name in ("/query/result", "/query/ellipsoid", "/query/uncertainty",
-                             "/query/link"):
+                for name in names:
                     self._remove(name)
                 return
             length = self.extent.query_axes
-            pos = tuple(float(v) for v in result.draw_position)
+            pos = np.asarray(result.draw_position, float)
+            color = (255, 60, 60) if result.outside else (250, 190, 0)
             if result.draw_wxyz is not None:
-                self.scene.add_frame("/query/result", wxyz=tuple(float(v) for v in
-                                                                 result.draw_wxyz),
-                                     position=pos, axes_length=length, axes_radius=0.05 * length,
-                                     origin_radius=0.08 * length,
-                                     origin_color=(255, 60, 60) if result.outside
-                                     else (240, 200, 0))
+                a = drawing.axes_instances(pos, result.draw_wxyz, length, 0.045 * length)
+                self.scene.add_batched_meshes_simple(
+                    "/query/result", drawing.CYLINDER_V, drawing.CYLINDER_F,
+                    batched_wxyzs=a["wxyzs"], batched_positions=a["positions"],
+                    batched_scales=a["scales"], batched_colors=a["colors"], lod="off",
+                    cast_shadow=False, receive_shadow=False)
             else:
-                self.scene.add_icosphere("/query/result", radius=0.05 * length,
-                                         color=(255, 60, 60) if result.outside
-                                         else (240, 200, 0), position=pos)
+                self._remove("/query/result")
+            self.scene.add_icosphere("/query/marker", radius=0.09 * length, color=color,
+                                     position=tuple(pos))
+            self.scene.add_label("/query/label", result.label,
+                                 position=tuple(pos + np.array([0, 0, 1.15 * length])),
+                                 anchor="bottom-center", font_screen_scale=1.2)
             if result.cov_position is not None:
                 wxyz, sd = drawing.rotation_of_covariance(result.cov_position[None])
-                self.scene.add_icosphere("/query/ellipsoid", radius=1.0, color=(240, 200, 0),
+                self.scene.add_icosphere("/query/ellipsoid", radius=1.0, color=color,
                                          opacity=0.35, wxyz=tuple(float(v) for v in wxyz[0]),
-                                         position=pos, scale=tuple(float(max(v, 1e-6))
-                                                                   for v in sd[0]))
+                                         position=tuple(pos), scale=tuple(float(max(v, 1e-6))
+                                                                          for v in sd[0]))
             else:
                 self._remove("/query/ellipsoid")
+            self._draw_modes(result, pos, length)
             if result.cov_rotation is not None and result.draw_wxyz is not None:
-                segs, cols = drawing.sampled_frames(result.draw_position[None],
-                                                    result.draw_wxyz[None],
-                                                    result.cov_rotation[None], 0.9 * length, 40,
+                segs, cols = drawing.sampled_frames(pos[None], result.draw_wxyz[None],
+                                                    result.cov_rotation[None], 0.9 * length, 30,
                                                     seed=1)
                 self.scene.add_line_segments("/query/uncertainty", segs.astype(np.float32),
-                                             cols, thickness=1.5, thickness_units="screen")
+                                             cols, thickness=1.0, thickness_units="screen")
             else:
                 self._remove("/query/uncertainty")
 
-    # ---------------------------------------------------------------- robot
-    def show_robot(self, urdf: Any | None) -> Any:
-        """Draw a ``yourdfpy.URDF`` with ``ViserUrdf`` (meshes if they load), or remove it."""
-        from viser.extras import ViserUrdf
-
-        with self.lock:
-            if self.urdf is not None:
-                with warnings.catch_warnings():  # ViserUrdf removes children twice
-                    warnings.simplefilter("ignore", UserWarning)
-                    self.urdf.remove()
-                self.urdf = None
-            if urdf is None:
-                return None
-            try:
-                self.urdf = ViserUrdf(self.server, urdf, root_node_name="/robot")
-            except Exception:  # noqa: BLE001 - meshes that do not load: draw the frames only
-                self.urdf = ViserUrdf(self.server, urdf, root_node_name="/robot",
-                                      load_meshes=False)
-            return self.urdf
-
-    def set_robot_visible(self, visible: bool) -> None:
-        with self.lock:
-            handle = self.scene.get_handle_by_name("/robot")
-            if handle is not None:
-                handle.visible = visible
+    def _draw_modes(self, result: QueryResult, pos: np.ndarray, length: float) -> None:
+        modes = result.modes
+        if modes is None or len(modes.weights) < 2 or modes.wxyz is None:
+            self._remove("/query/modes")
+            return
+        M = len(modes.weights)
+        where = modes.positions if modes.positions is not None else np.tile(pos, (M, 1))
+        a = drawing.axes_instances(where, modes.wxyz, 0.8 * length, 0.02 * length)
+        opacity = np.repeat(0.15 + 0.85 * modes.weights / modes.weights.max(), 3)
+        self.scene.add_batched_meshes_simple(
+            "/query/modes", drawing.CYLINDER_V, drawing.CYLINDER_F, batched_wxyzs=a["wxyzs"],
+            batched_positions=a["positions"], batched_scales=a["scales"],
+            batched_colors=a["colors"], batched_opacities=opacity, lod="off",
+            cast_shadow=False, receive_shadow=False)
 
     # -------------------------------------------------------------- helpers
     def _remove(self, name: str) -> None:

@@ -27,6 +27,8 @@ Array = NDArray[np.float64]
 #: Variables the app knows, in the column order it uses, with their Space specs.
 VARIABLES: dict[str, int | str] = {"time": 1, "position": 3, "orientation": "quaternion"}
 
+#: Time stamps above this (s) are absolute (Unix time): shown relative to the first sample.
+ABSOLUTE_TIME = 1e6
 SYNTHETIC_NAME = "synthetic: helix"
 ROBOT_PREFIX = "robot: "
 DATASET_PREFIX = "data: "
@@ -56,6 +58,7 @@ class Dataset:
     poses: Any = None  # the qgmm.data.PoseData it came from, when there is one
     robot: RobotSource | None = None
     extra: dict = field(default_factory=dict)
+    time_origin: float | None = None  # absolute time (s) of t = 0, when known
 
     def __post_init__(self) -> None:
         n = None
@@ -125,10 +128,20 @@ def check_model_space(space: Space) -> None:
 
 
 def from_poses(poses: Any, source: str = "file") -> Dataset:
-    """A :class:`Dataset` from a ``qgmm.data.PoseData``."""
+    """A :class:`Dataset` from a ``qgmm.data.PoseData``. Time is shown relative to its first
+    sample: ``time_origin`` is the absolute time of t = 0 (``PoseData.time_origin`` when the
+    data has one, else the first stamp when the stamps look absolute, above 1e6 s)."""
+    time = getattr(poses, "time", None)
+    origin = getattr(poses, "time_origin", None)
+    if time is not None and origin is None:
+        time = np.asarray(time, dtype=np.float64)
+        if time.size and np.nanmin(np.abs(time)) > ABSOLUTE_TIME:
+            origin = float(time[0])
+            time = time - origin
     return Dataset(name=str(getattr(poses, "name", "poses")), positions=poses.positions,
-                   quaternions=poses.quaternions, time=getattr(poses, "time", None),
-                   demo=getattr(poses, "demo", None), source=source, poses=poses)
+                   quaternions=poses.quaternions, time=time, demo=getattr(poses, "demo", None),
+                   source=source, poses=poses,
+                   time_origin=None if origin is None else float(origin))
 
 
 def synthetic_helix(n: int = 4000, demos: int = 4, seed: int = 0) -> Dataset:
@@ -219,29 +232,17 @@ def load_pose_bytes(name: str, content: bytes) -> Dataset:
     return from_poses(load_poses(buffer))
 
 
-def is_urdf(name: str, content: bytes | None = None) -> bool:
-    """Whether an upload is a URDF (by suffix, or an XML document with a <robot> root)."""
-    if name.lower().endswith(".urdf"):
-        return True
-    if content is None:
-        return False
-    head = content[:2048].lstrip().lower()
-    return head.startswith(b"<robot") or (head.startswith(b"<?xml") and b"<robot" in head)
-
-
 def load_robot(path: Path) -> Any:
-    """``qgmm.robot.Robot.from_urdf`` with the path as a ``Path``."""
+    """``qgmm.robot.Robot.from_urdf`` with the path as a ``Path``. Its warning about mesh
+    files that are not found is not printed: the app lists them in the Data tab
+    (:func:`app.uploads.missing_meshes`)."""
+    import warnings
+
     from qgmm.robot import Robot
 
-    return Robot.from_urdf(Path(path))
-
-
-def save_upload(name: str, content: bytes) -> Path:
-    """Write an uploaded file to a fresh temporary folder (kept for the app's lifetime)."""
-    folder = Path(tempfile.mkdtemp(prefix="qgmm-app-"))
-    path = folder / (Path(name).name or "upload")
-    path.write_bytes(content)
-    return path
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*mesh files not found")
+        return Robot.from_urdf(Path(path))
 
 
 def sample_robot(source: RobotSource, seed: int = 0,

@@ -18,6 +18,10 @@ from qgmm.space import Space
 
 from .sources import Dataset, space_for
 
+#: Largest component count offered anywhere in the app (slider, K range, --components).
+MAX_COMPONENTS = 50
+#: Default EM iteration limit: fits of the bundled data up to K = 25 converge within it.
+DEFAULT_MAX_ITER = 500
 #: Regularisation choices offered in the Model panel (reg_covar, in m² and rad²).
 REG_CHOICES = ("1e-8", "1e-7", "1e-6", "1e-5", "1e-4", "1e-3", "1e-2")
 COVARIANCE_TYPES = ("full", "diag")
@@ -34,7 +38,7 @@ class FitSettings:
     n_components: int = 8
     covariance_type: str = "full"
     reg_covar: float = 1e-6
-    max_iter: int = 100
+    max_iter: int = DEFAULT_MAX_ITER
     n_init: int = 1
     tol: float = 1e-4
     random_state: int = 0
@@ -42,8 +46,9 @@ class FitSettings:
     max_fit_samples: int = DEFAULT_FIT_SAMPLES
 
     def __post_init__(self) -> None:
-        if not 1 <= int(self.n_components) <= 50:
-            raise ValueError(f"Components must be between 1 and 50, got {self.n_components}")
+        if not 1 <= int(self.n_components) <= MAX_COMPONENTS:
+            raise ValueError(f"Components must be between 1 and {MAX_COMPONENTS}, "
+                             f"got {self.n_components}")
         if self.covariance_type not in COVARIANCE_TYPES:
             raise ValueError(f"covariance type must be one of {COVARIANCE_TYPES}")
         if not self.variables:
@@ -55,27 +60,42 @@ class FitSettings:
                     n_init=int(self.n_init), tol=float(self.tol),
                     random_state=int(self.random_state))
 
+    def with_k(self, k: int) -> FitSettings:
+        return replace(self, n_components=int(k))
+
 
 @dataclass(frozen=True)
 class FitRecord:
-    """Summary of the last good fit, for the status text."""
+    """Summary of the last good fit, for the status text (``seconds`` None: not fitted here,
+    e.g. an imported model)."""
 
     n_components: int
     n_iter: int
     log_likelihood: float
     converged: bool
     n_samples: int
-    seconds: float
+    seconds: float | None
     history: tuple[float, ...] = ()
     note: str = ""
 
     def status(self) -> str:
-        """One line: ``K = 8 · 23 iterations · log-likelihood 3.214 · converged``."""
-        conv = "converged" if self.converged else "stopped before converging"
+        """One line: ``K = 8 · 23 iterations · log-likelihood 3.214 · converged · ...``."""
         extra = f" · {self.note}" if self.note else ""
+        if self.seconds is None:
+            return f"K = {self.n_components} · log-likelihood {self.log_likelihood:.4g}{extra}"
+        conv = "converged" if self.converged else (
+            "**stopped before converging** (press Continue, or raise Max iterations)")
         return (f"K = {self.n_components} · {self.n_iter} iterations · "
                 f"log-likelihood {self.log_likelihood:.4g} · {conv} · "
                 f"{self.n_samples} samples in {self.seconds:.1f} s{extra}")
+
+
+def record_of(model: QGMM, n_samples: int, note: str) -> FitRecord:
+    """The status record of a model that was not fitted here (imported or opened)."""
+    return FitRecord(model.n_components, int(getattr(model, "n_iter_", 0)),
+                     float(getattr(model, "lower_bound_", float("nan"))),
+                     bool(getattr(model, "converged_", False)), n_samples, None,
+                     tuple(getattr(model, "history_", ())), note=note)
 
 
 @dataclass
@@ -104,10 +124,14 @@ def display_subset(n: int, max_points: int, seed: int = 1) -> NDArray[np.intp]:
 
 def model_from_params(space: Space, covariance_type: str, weights, means, covariances,
                       template: QGMM | None = None) -> QGMM:
-    """A fitted-looking ``QGMM`` from raw parameters (an EM iteration's), for drawing and
-    scoring while the fit runs."""
-    model = QGMM(space, len(weights), covariance_type=covariance_type,
-                 reg_covar=template.reg_covar if template else 1e-6)
+    """A fitted ``QGMM`` from raw parameters (an EM iteration's), for drawing while the fit
+    runs: ``QGMM.from_parameters`` (raises ``ValueError`` on bad arrays)."""
+    reg = template.reg_covar if template is not None else 1e-6
+    build = getattr(QGMM, "from_parameters", None)
+    if build is not None:
+        return build(space, weights, means, covariances, covariance_type=covariance_type,
+                     reg_covar=reg)
+    model = QGMM(space, len(weights), covariance_type=covariance_type, reg_covar=reg)
     model.weights_ = np.asarray(weights, dtype=float)
     model.means_ = np.asarray(means, dtype=float)
     model.covariances_ = np.asarray(covariances, dtype=float)

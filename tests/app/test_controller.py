@@ -9,6 +9,7 @@ import qgmm
 from app import create_app
 from app.query import ORI_TO_POS
 from app.sources import SYNTHETIC_NAME
+from app.tabs import DataTab, ExportTab, ModelTab, QueryTab, ViewTab
 from qgmm.data import PoseData, save_poses
 
 
@@ -25,9 +26,9 @@ def running():
 def test_start_fits_and_reports(running):
     app = running
     assert app.state.model is not None and app.state.model.n_components == 3
-    status = app.panels.status.content
+    status = app.status.content
     assert "K = 3" in status and "log-likelihood" in status and "synthetic: helix" in status
-    assert app.last_query is not None and "Quaternion" in app.panels.readout.content
+    assert app.tab(QueryTab).last is not None and "Quaternion" in app.tab(QueryTab).readout.content
     assert app.server.scene.get_handle_by_name("/model/ellipsoids") is not None
     assert app.server.scene.get_handle_by_name("/model/means") is not None
     assert app.server.scene.get_handle_by_name("/data/points") is not None
@@ -36,11 +37,11 @@ def test_start_fits_and_reports(running):
 def test_components_slider_refits_and_the_newest_setting_wins(running):
     app = running
     for k in (9, 4, 6):  # each cancels the previous fit
-        app.panels.components.value = k
+        app.tab(ModelTab).components.value = k
     assert app.worker.idle(30)
-    assert app.state.model.n_components == 6 and "K = 6" in app.panels.status.content
-    app.panels.auto_refit.value = False
-    app.panels.components.value = 2
+    assert app.state.model.n_components == 6 and "K = 6" in app.status.content
+    app.tab(ModelTab).auto.value = False
+    app.tab(ModelTab).components.value = 2
     assert app.worker.idle(5) and app.state.model.n_components == 6
     app.request_fit()
     assert app.worker.idle(30) and app.state.model.n_components == 2
@@ -54,7 +55,7 @@ def test_bad_upload_keeps_data_and_model(running):
     assert app.state.data is data and app.state.model is model
     title, body = app.state.messages[-1]
     assert title == "Could not load data" and "broken.csv" in body
-    app.import_model("junk.json", b"{not json")
+    app.tab(ExportTab).open_model("junk.json", b"{not json")
     assert app.worker.idle(10) and app.state.model is model
     assert app.state.messages[-1][0] == "Could not import model"
 
@@ -68,71 +69,74 @@ def test_good_upload_replaces_data_and_refits(running, tmp_path):
     app.upload_data("mine.csv", (tmp_path / "mine.csv").read_bytes())
     assert app.worker.idle(30)
     assert len(app.state.data) == 300 and app.state.model is not None
-    assert "upload: mine.csv" in app.panels.dataset.options
-    assert app.panels.dataset.value == "upload: mine.csv"
-    name, content = app.data_file()
+    assert "upload: mine.csv" in app.tab(DataTab).dataset.options
+    assert app.tab(DataTab).dataset.value == "upload: mine.csv"
+    name, content = app.tab(ExportTab).data_file()
     back = qgmm.data.load_poses(io.BytesIO(content), format="csv")
     np.testing.assert_allclose(back.positions, poses.positions)
 
 
 def test_export_and_import_model_round_trip(running):
     app = running
-    name, content = app.model_file()
+    name, content = app.tab(ExportTab).model_file()
     assert name.endswith(".json")
     loaded = qgmm.load(content)
     assert loaded.n_components == app.state.model.n_components
     np.testing.assert_array_equal(loaded.means_, app.state.model.means_)
-    app.panels.auto_refit.value = False
-    app.panels.components.value = 7
+    app.tab(ModelTab).auto.value = False
+    app.tab(ModelTab).components.value = 7
     app.request_fit()
     assert app.worker.idle(30) and app.state.model.n_components == 7
-    app.import_model("back.json", content)
+    app.tab(ExportTab).open_model("back.json", content)
     assert app.worker.idle(10)
-    assert app.state.model.n_components == 3 and app.panels.components.value == 3
+    assert app.state.model.n_components == 3 and app.tab(ModelTab).components.value == 3
     assert app.state.messages[-1][0] == "Model imported"
 
 
 def test_query_follows_the_gizmo_and_the_mode(running):
     app = running
-    first = app.refresh_query()
+    first = app.tab(QueryTab).refresh()
     data = app.state.data
     app.state.query.position = data.positions[-1].copy()
-    moved = app.refresh_query()
+    moved = app.tab(QueryTab).refresh()
     assert moved.mean["orientation"].tolist() != first.mean["orientation"].tolist()
-    app.panels.query_mode.value = ORI_TO_POS
-    assert app._gizmo_kind == "rotate"
-    res = app.refresh_query()
-    assert "position" in res.mean and "1σ length" in app.panels.readout.content
+    app.tab(QueryTab).mode.value = ORI_TO_POS
+    assert app.tab(QueryTab)._gizmo_kind == "rotate"
+    res = app.tab(QueryTab).refresh()
+    assert "position" in res.mean and "1σ length" in app.tab(QueryTab).readout.content
     app.state.query.position = np.array([50.0, 50.0, 50.0])
-    app.panels.query_mode.value = app.panels.query_mode.options[0]
-    assert app.last_query.outside and "outside" in app.panels.readout.content
+    app.tab(QueryTab).mode.value = app.tab(QueryTab).mode.options[0]
+    assert app.tab(QueryTab).last.outside and "outside" in app.tab(QueryTab).readout.content
 
 
 def test_model_selection_adopts_the_best_k(running):
     app = running
-    app.panels.k_range.value = (1, 4)
-    app.request_selection()
+    app.tab(ModelTab).k_range.value = (1, 4)
+    app.tab(ModelTab).request_selection()
     assert app.worker.idle(60)
     ks = [k for k, _ in app.state.selection]
-    assert ks == [1, 2, 3, 4]
     best = min(app.state.selection, key=lambda s: s[1])[0]
-    assert app.state.model.n_components == best == app.panels.components.value
-    assert f"Best K = {best}" in app.panels.bic_text.content
+    # the helix's BIC still falls at K = 4: the search goes on until two Ks past the best
+    assert ks[:4] == [1, 2, 3, 4] and ks == list(range(1, len(ks) + 1))
+    assert best <= ks[-1] - 2 and "the search went on" in app.tab(ModelTab).bic_text.content
+    assert app.state.model.n_components == best == app.tab(ModelTab).components.value
+    assert f"Best K = {best}" in app.tab(ModelTab).bic_text.content
 
 
 def test_variables_and_view_toggles(running):
     app = running
     assert app.state.model.space.names == ("time", "position", "orientation")
-    app.panels.var_time.value = False
-    app.panels.var_orientation.value = False
+    app.tab(DataTab).variables['time'].value = False
+    app.tab(DataTab).variables['orientation'].value = False
     assert app.worker.idle(30)
     assert app.state.model.space.names == ("position",)
     assert app.server.scene.get_handle_by_name("/model/means") is None
-    assert app.panels.query_mode.options == ("Density",) or \
-        list(app.panels.query_mode.options) == ["Density"]
-    app.panels.sigma1.value = True
-    app.panels.sigma3.value = True
+    assert app.tab(QueryTab).mode.options == ("Density",) or \
+        list(app.tab(QueryTab).mode.options) == ["Density"]
+    assert app.tab(ViewTab).sigmas[1].value and not app.tab(ViewTab).sigmas[2].value  # default
+    app.tab(ViewTab).sigmas[2].value = True
+    app.tab(ViewTab).sigmas[3].value = True
     e = app.server.scene.get_handle_by_name("/model/ellipsoids")
     assert len(e.batched_positions) == 3 * app.state.model.n_components
-    app.panels.show_points.value = False
+    app.tab(ViewTab).points.value = False
     assert app.server.scene.get_handle_by_name("/data/points") is None

@@ -146,10 +146,31 @@ def test_bic_selection_finds_three_clusters():
         def check(self):
             pass
     seen = []
-    scores, model, record = select_components(
-        FitSettings(n_init=2), space, X, range(1, 6), Ctx(),
-        lambda k, bic, so_far: seen.append(k))
-    assert [k for k, _ in scores] == [1, 2, 3, 4, 5] and seen == [1, 2, 3, 4, 5]
-    best = min(scores, key=lambda s: s[1])[0]
-    assert best == 3 and model.n_components == 3 and record.n_components == 3
-    assert model.bic(X) == pytest.approx(dict(scores)[3])
+    sel = select_components(FitSettings(n_init=2), space, X, range(1, 6), Ctx(),
+                            lambda k, bic, so_far: seen.append(k))
+    assert [k for k, _ in sel.scores] == [1, 2, 3, 4, 5] and seen == [1, 2, 3, 4, 5]
+    assert sel.best[0] == 3 and sel.model.n_components == 3 and sel.record.n_components == 3
+    assert sel.model.bic(X) == pytest.approx(dict(sel.scores)[3])
+    assert not sel.extended and not sel.at_edge
+
+
+def test_bic_selection_goes_past_the_top_of_its_range():
+    """A range ending below the true K (3 clusters, K in 1..2) is extended until two Ks past
+    the best are worse, and says so; a cap at the best K says BIC may fall further."""
+    X = _clusters()
+    space = space_for(("position", "orientation"))
+
+    class Ctx:
+        def cancelled(self):
+            return False
+
+        def check(self):
+            pass
+    sel = select_components(FitSettings(n_init=2), space, X, range(1, 3), Ctx(), extend_to=10)
+    assert [k for k, _ in sel.scores] == [1, 2, 3, 4, 5]
+    assert sel.best[0] == 3 and sel.extended and not sel.at_edge
+    assert "the search went on to K = 5" in sel.summary()
+    capped = select_components(FitSettings(n_init=2), space, X, range(1, 3), Ctx(),
+                               extend_to=2)
+    assert [k for k, _ in capped.scores] == [1, 2] and capped.at_edge
+    assert "BIC may still fall" in capped.summary()

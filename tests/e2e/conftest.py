@@ -72,7 +72,7 @@ def open_page(browser, server, timeout: float = 20_000):
     page = context.new_page()
     page.set_default_timeout(timeout)
     page.goto(f"http://127.0.0.1:{server.get_port()}/")
-    page.wait_for_selector("canvas", timeout=timeout)
+    page.wait_for_selector("canvas", state="attached", timeout=timeout)
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                            timeout=timeout)
     return page

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import qgmm
+from app.tabs import ModelTab, QueryTab
 from qgmm import quaternion
 
 from .conftest import input_by_label, open_page, tab
@@ -74,7 +75,7 @@ def test_components_and_fit_update_the_status(browser, app_server, artifacts):
     page = open_page(browser, server)
     tab(page, "Model")
     page.locator("label:text-is('Auto refit')").first.click()  # off: only "Fit" fits
-    _wait_for(lambda: app.panels.auto_refit.value is False, what="auto refit off")
+    _wait_for(lambda: app.tab(ModelTab).auto.value is False, what="auto refit off")
     box = input_by_label(page, "Components")
     box.fill("6")
     box.press("Enter")
@@ -105,16 +106,16 @@ def test_dragging_the_gizmo_changes_the_regressed_orientation(browser, app_serve
     _close_toasts(page)
     time.sleep(0.5)
     page.screenshot(path=str(artifacts / "app-gizmo-before.png"))
-    before = app.last_query
+    before = app.tab(QueryTab).last
     start = np.array(app.state.query.position)
     client = next(iter(server.get_clients().values()))
-    scale = float(app._gizmo.scale)
+    scale = float(app.tab(QueryTab)._gizmo.scale)
     view = page.viewport_size
     moved = False
     for fraction in (0.6, 0.45, 0.75, 0.3, 0.9):  # points along the gizmo's z arrow
         cam = client.camera
         centre = _project(cam, start, view["width"], view["height"])
-        axis = quaternion.to_matrix(np.asarray(app._gizmo.wxyz, dtype=float))[:, 2]
+        axis = quaternion.to_matrix(np.asarray(app.tab(QueryTab)._gizmo.wxyz, dtype=float))[:, 2]
         on_arrow = _project(cam, start + fraction * scale * axis, view["width"], view["height"])
         up = (on_arrow - centre) / max(np.linalg.norm(on_arrow - centre), 1e-9)
         page.mouse.move(*on_arrow)
@@ -131,8 +132,8 @@ def test_dragging_the_gizmo_changes_the_regressed_orientation(browser, app_serve
     assert moved, "no gizmo drag reached the app"
     moved_by = np.asarray(app.state.query.position) - start
     assert moved_by[2] > 0 and np.allclose(moved_by[:2], 0.0, atol=1e-6)  # up its z arrow
-    _wait_for(lambda: app.last_query is not before, what="a new query")
-    after = app.last_query
+    _wait_for(lambda: app.tab(QueryTab).last is not before, what="a new query")
+    after = app.tab(QueryTab).last
     assert not np.allclose(after.mean["orientation"], before.mean["orientation"])
     shown = "[" + ", ".join(f"{x:.3f}" for x in after.mean["orientation"]) + "]"
     page.wait_for_function(f"() => document.body.innerText.includes('{shown}')")

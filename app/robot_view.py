@@ -1,0 +1,129 @@
+"""The robot in the scene: its meshes through viser's ``ViserUrdf``, or, when mesh files are
+missing, a skeleton (a cylinder per link between joint origins, a sphere at each joint), as
+batched nodes that follow the joint sliders."""
+
+from __future__ import annotations
+
+import threading
+import warnings
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from .drawing import CYLINDER_F as _CYL_F
+from .drawing import CYLINDER_V as _CYL_V
+from .drawing import cylinder_instances
+from .uploads import missing_meshes
+
+_BALL = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+_BALL_V, _BALL_F = np.asarray(_BALL.vertices, np.float32), np.asarray(_BALL.faces, np.uint32)
+SKELETON_RGB = (70, 75, 90)
+
+
+def skeleton(robot: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(joint positions (J, 3), segments (S, 2, 3))`` in metres at joint vector ``q``:
+    ``Robot.skeleton`` when the library has it, else from the link origins (a segment from
+    each link's parent link to it)."""
+    own = getattr(robot, "skeleton", None)
+    if own is not None:
+        joints, segments = own(q)
+        return np.asarray(joints, float).reshape(-1, 3), np.asarray(segments, float)
+    poses = robot.link_poses(np.asarray(q, float))
+    origin = {name: np.asarray(p, float).reshape(3) for name, (p, _) in poses.items()}
+    segments = []
+    for joint in robot.urdf.robot.joints:
+        if joint.parent in origin and joint.child in origin:
+            a, b = origin[joint.parent], origin[joint.child]
+            if np.linalg.norm(b - a) > 1e-6:
+                segments.append((a, b))
+    joints = np.array(list(origin.values())).reshape(-1, 3)
+    return joints, np.array(segments).reshape(-1, 2, 3)
+
+
+class RobotView:
+    """Draws one robot under ``/robot``; ``pose(q)`` moves it."""
+
+    def __init__(self, server: Any) -> None:
+        self.server = server
+        self.lock = threading.RLock()
+        self.robot: Any = None
+        self.urdf: Any = None
+        self.missing: list[str] = []
+        self.visible = True
+        self.q: np.ndarray | None = None
+
+    @property
+    def uses_skeleton(self) -> bool:
+        return self.robot is not None and self.urdf is None
+
+    def show(self, robot: Any | None) -> list[str]:
+        """Draw ``robot`` (a ``qgmm.robot.Robot``) or remove the robot; returns the mesh
+        paths that were not found (then the skeleton is drawn)."""
+        from viser.extras import ViserUrdf
+
+        with self.lock:
+            self._clear()
+            self.robot = robot
+            if robot is None:
+                return []
+            self.missing = missing_meshes(robot)
+            if not self.missing:
+                try:
+                    self.urdf = ViserUrdf(self.server, robot.urdf, root_node_name="/robot")
+                except (ValueError, OSError, AttributeError, IndexError):  # unreadable mesh
+                    self.urdf = None
+                    self.missing = ["(a mesh file could not be read)"]
+            limits = np.asarray(robot.joint_limits, float)
+            self.pose(limits.mean(axis=1) if len(limits) else np.zeros(0))
+            return list(self.missing)
+
+    def pose(self, q: np.ndarray) -> None:
+        """Put the robot at joint vector ``q`` (radians or metres, yourdfpy's order)."""
+        with self.lock:
+            if self.robot is None:
+                return
+            self.q = np.asarray(q, float)
+            if self.urdf is not None:
+                self.urdf.update_cfg(self.q)
+                return
+            joints, segs = skeleton(self.robot, self.q)
+            size = float(np.ptp(joints, axis=0).max()) if len(joints) > 1 else 0.5
+            radius = max(0.012 * size, 0.004)
+            scene = self.server.scene
+            with self.server.atomic():
+                if len(segs):
+                    c = cylinder_instances(segs, radius)
+                    scene.add_batched_meshes_simple(
+                        "/robot/links", _CYL_V, _CYL_F, batched_wxyzs=c["wxyzs"],
+                        batched_positions=c["positions"], batched_scales=c["scales"],
+                        batched_colors=np.tile(np.array(SKELETON_RGB, np.uint8),
+                                               (len(segs), 1)),
+                        lod="off", visible=self.visible)
+                n = len(joints)
+                scene.add_batched_meshes_simple(
+                    "/robot/joints", _BALL_V, _BALL_F,
+                    batched_wxyzs=np.tile(np.array([1, 0, 0, 0], np.float32), (n, 1)),
+                    batched_positions=joints.astype(np.float32),
+                    batched_scales=np.full((n, 3), 1.8 * radius, np.float32),
+                    batched_colors=np.tile(np.array((230, 140, 40), np.uint8), (n, 1)),
+                    lod="off", visible=self.visible)
+
+    def set_visible(self, visible: bool) -> None:
+        with self.lock:
+            self.visible = bool(visible)
+            for name in ("/robot", "/robot/links", "/robot/joints"):
+                handle = self.server.scene.get_handle_by_name(name)
+                if handle is not None:
+                    handle.visible = self.visible
+
+    def _clear(self) -> None:
+        if self.urdf is not None:
+            with warnings.catch_warnings():  # ViserUrdf removes children twice
+                warnings.simplefilter("ignore", UserWarning)
+                self.urdf.remove()
+            self.urdf = None
+        for name in ("/robot/links", "/robot/joints"):
+            if self.server.scene.get_handle_by_name(name) is not None:
+                self.server.scene.remove_by_name(name)
+        self.missing = []
