@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from qgmm import QGMM, gaussian
+from qgmm import QGMM
 from qgmm.space import Space
 
 from .sources import Dataset, space_for
@@ -106,14 +106,8 @@ def model_from_params(space: Space, covariance_type: str, weights, means, covari
                       template: QGMM | None = None) -> QGMM:
     """A fitted-looking ``QGMM`` from raw parameters (an EM iteration's), for drawing and
     scoring while the fit runs."""
-    model = QGMM(space, len(weights), covariance_type=covariance_type,
-                 reg_covar=template.reg_covar if template else 1e-6)
-    model.weights_ = np.asarray(weights, dtype=float)
-    model.means_ = np.asarray(means, dtype=float)
-    model.covariances_ = np.asarray(covariances, dtype=float)
-    model.precisions_cholesky_ = gaussian.precision_cholesky(model.covariances_, covariance_type)
-    model._conditioners = {}
-    return model
+    return QGMM.from_parameters(space, weights, means, covariances, covariance_type,
+                                reg_covar=template.reg_covar if template else 1e-6)
 
 
 def default_variables(available: tuple[str, ...]) -> tuple[str, ...]:

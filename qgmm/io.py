@@ -25,7 +25,6 @@ from typing import IO, Any
 
 import numpy as np
 
-from . import gaussian
 from .mixture import QGMM
 from .space import Space
 
@@ -121,9 +120,10 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
         raise fail(f"damaged model file: bad space {doc['space']!r} ({exc})") from None
     K, ctype = doc["n_components"], doc["covariance_type"]
     hyper = doc.get("hyperparameters", {})
+    kwargs = {"random_state": doc.get("random_state"),
+              **{h: hyper[h] for h in _HYPER if h in hyper}}
     try:
-        model = QGMM(space, K, covariance_type=ctype, random_state=doc.get("random_state"),
-                     **{h: hyper[h] for h in _HYPER if h in hyper})
+        QGMM(space, K, covariance_type=ctype, **kwargs)  # checks K and the hyperparameters first
     except (TypeError, ValueError) as exc:
         raise fail(f"damaged model file: {exc}") from None
     D = space.tangent_dim
@@ -137,17 +137,15 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
         norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
         if np.any(np.abs(norms - 1.0) > 1e-9):
             raise fail(f"damaged model file: mean of {name!r} is not a unit quaternion")
-    model.weights_, model.means_, model.covariances_ = weights, means, covs
     try:
-        model.precisions_cholesky_ = gaussian.precision_cholesky(covs, ctype)
-    except ValueError as exc:
+        model = QGMM.from_parameters(space, weights, means, covs, ctype, **kwargs)
+    except (TypeError, ValueError) as exc:
         raise fail(f"damaged model file: {exc}") from None
     fit = doc.get("fit", {})
     model.converged_ = bool(fit.get("converged", False))
     model.n_iter_ = int(fit.get("n_iter", 0))
     model.lower_bound_ = float(fit.get("lower_bound", float("nan")))
     model.history_ = [float(v) for v in fit.get("history", [])]
-    model._conditioners = {}
     return model
 
 

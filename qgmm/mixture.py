@@ -23,7 +23,7 @@ the chunks of a distributed array):
 
 from __future__ import annotations
 
-import copy
+import itertools
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -46,6 +46,12 @@ INIT_MAX_SAMPLES = 100_000
 #: Most memory EM keeps for the (K, N) responsibilities between its two passes;
 #: beyond it they are recomputed in pass 2 (bounded memory for any N and K).
 RESPONSIBILITY_BYTES = 2 * 2**30
+#: Relative asymmetry ``|C_ij - C_ji| / sqrt(C_ii C_jj)`` a covariance given to
+#: ``from_parameters`` may have (EM's own second moments are symmetric to rounding).
+SYMMETRY_TOLERANCE = 1e-8
+#: How far from 1 the weights given to ``from_parameters`` may sum.
+WEIGHT_SUM_TOLERANCE = 1e-9
+_VERSIONS = itertools.count(1)  # parameter versions, unique over all models of the process
 
 
 class ConvergenceWarning(UserWarning):
@@ -223,6 +229,91 @@ class QGMM:
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
         return self.space.validate(X, what=what)
 
+    # --------------------------------------------------- fitted parameters
+    @classmethod
+    def from_parameters(
+        cls,
+        space: Space,
+        weights: ArrayLike,
+        means: ArrayLike | Mapping[str, ArrayLike],
+        covariances: ArrayLike,
+        covariance_type: str = "full",
+        **params,
+    ) -> QGMM:
+        """A fitted ``QGMM`` with the given parameters (no data, no EM).
+
+        Parameters
+        ----------
+        space : Space
+        weights : (K,) non-negative, summing to 1 (within ``WEIGHT_SUM_TOLERANCE``),
+            at least one positive.
+        means : (K, ambient_dim) array or dict ``{name: (K, dim)}``; quaternion
+            means (scalar first) are normalised to unit norm.
+        covariances : (K, D, D) symmetric positive definite (``"full"``) or (K, D)
+            positive variances (``"diag"``), ``D = space.tangent_dim``, in the
+            tangent space at each mean (world-frame rotation vectors, rad²).
+        covariance_type : {"full", "diag"}
+        **params : other constructor arguments (``reg_covar``, ``random_state``, ...).
+
+        Raises
+        ------
+        ValueError
+            naming the argument, the component and what was expected.
+        """
+        if not isinstance(space, Space):
+            raise ValueError(f"space must be a qgmm.Space, got {type(space).__name__}")
+        if "n_components" in params:
+            raise ValueError("n_components is given by the length of weights")
+        w = _as_parameter(weights, "weights")
+        if w.ndim != 1 or w.shape[0] < 1:
+            raise ValueError(f"weights must be a non-empty 1-D array (K,), got shape {w.shape}")
+        model = cls(space, w.shape[0], covariance_type=covariance_type, **params)
+        model._set_parameters(*_check_parameters(space, w, means, covariances, covariance_type))
+        return model
+
+    def _set_parameters(self, weights: Array, means: Array, covariances: Array) -> None:
+        """The one writer of the fitted arrays, their precision Cholesky factors and
+        the regression cache; every change gets a new ``version_``.
+
+        The arrays are stored as read-only copies, so an in-place edit of
+        ``means_`` raises instead of leaving derived state stale.
+        """
+        arrays = [np.array(a, dtype=np.float64) for a in (weights, means, covariances)]
+        arrays.append(gaussian.precision_cholesky(arrays[2], self.covariance_type))
+        for a in arrays:
+            a.flags.writeable = False
+        # one assignment: a reader in another thread sees the old or the new set, never a mix
+        self._fitted = (*arrays, next(_VERSIONS))
+        self._conditioners = {}
+
+    def _fitted_part(self, index: int):
+        try:
+            return self.__dict__["_fitted"][index]
+        except KeyError:
+            raise AttributeError(
+                "this QGMM is not fitted yet: call fit(X) or QGMM.from_parameters(...)") from None
+
+    weights_ = property(lambda self: self._fitted_part(0), doc="(K,) component weights.")
+    means_ = property(lambda self: self._fitted_part(1),
+                      doc="(K, ambient_dim) means (quaternions scalar first).")
+    covariances_ = property(lambda self: self._fitted_part(2),
+                            doc="(K, D, D) or (K, D) covariances at the means (tangent space).")
+    precisions_cholesky_ = property(lambda self: self._fitted_part(3),
+                                    doc="Upper Cholesky factors of the precisions (gaussian.py).")
+    version_ = property(lambda self: self._fitted_part(4),
+                        doc="An int that changes whenever the fitted parameters change (unique "
+                            "in the process): key caches of derived data by it.")
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_conditioners", None)  # derived; rebuilt on use
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "_fitted" in state:  # unpickled arrays come back writeable: new version
+            self._set_parameters(*state["_fitted"][:3])
+
     # ------------------------------------------------------------------ fit
     def fit(
         self,
@@ -275,14 +366,11 @@ class QGMM:
             if self._stopped:
                 break
 
-        self.weights_, self.means_, self.covariances_ = best["params"]
-        self.precisions_cholesky_ = gaussian.precision_cholesky(
-            self.covariances_, self.covariance_type)
+        self._set_parameters(*best["params"])
         self.converged_ = best["converged"]
         self.n_iter_ = best["n_iter"]
         self.lower_bound_ = best["lower_bound"]
         self.history_ = best["history"]
-        self._conditioners = {}
         if not self.converged_ and not self._stopped:
             warnings.warn(
                 f"EM did not converge in max_iter={self.max_iter} iterations "
@@ -569,21 +657,21 @@ class QGMM:
         if isinstance(names, str):
             names = [names]
         sub = self.space.subspace(names)
-        a_idx = self.space.ambient_index(names)
         t_idx = self.space.tangent_index(names)
-        out = copy.copy(self)
-        out.space = sub
-        out.means_init = None
-        out.means_ = self.means_[:, a_idx].copy()
         if self.covariance_type == "diag":
-            out.covariances_ = self.covariances_[:, t_idx].copy()
+            covs = self.covariances_[:, t_idx]
         else:
-            out.covariances_ = self.covariances_[:, t_idx][:, :, t_idx].copy()
-        out.weights_ = self.weights_.copy()
-        out.precisions_cholesky_ = gaussian.precision_cholesky(out.covariances_,
-                                                               self.covariance_type)
-        out._conditioners = {}
-        return out
+            covs = self.covariances_[:, t_idx][:, :, t_idx]
+        return self._like(sub, self.weights_, self.means_[:, self.space.ambient_index(names)],
+                          covs, self.covariance_type)
+
+    def _like(self, space: Space, weights, means, covariances, covariance_type: str) -> QGMM:
+        """A fitted model with this one's hyperparameters and the given parameters."""
+        params = {n: v for n, v in self.get_params().items()
+                  if n not in ("space", "n_components", "covariance_type", "means_init")}
+        if params["weights_init"] is not None and len(params["weights_init"]) != len(weights):
+            params["weights_init"] = None
+        return QGMM.from_parameters(space, weights, means, covariances, covariance_type, **params)
 
     # ----------------------------------------------------------- regression
     def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
@@ -642,6 +730,65 @@ class _EStep:
         """``(r (K, n), log-likelihood (n,))`` of the transposed chunk ``XT (a, n)``."""
         r = self.log_joint(XT)
         return r, gaussian.normalize_log_in_place(r)  # r becomes the responsibilities
+
+
+def _as_parameter(value, what: str) -> Array:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: expected numeric data ({exc})") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} has non-finite values")
+    return arr
+
+
+def _check_parameters(space: Space, weights: Array, means, covariances, covariance_type: str
+                      ) -> tuple[Array, Array, Array]:
+    """Check mixture parameters for ``QGMM.from_parameters``; returns float64 arrays."""
+    K, D = weights.shape[0], space.tangent_dim
+    if np.any(weights < 0):
+        raise ValueError(f"weights must be non-negative; component {np.argmin(weights)} has "
+                         f"{weights.min()}")
+    if abs(weights.sum() - 1.0) > WEIGHT_SUM_TOLERANCE:
+        raise ValueError(f"weights must sum to 1, got {weights.sum()!r}")
+    if not isinstance(means, Mapping):
+        means = _as_parameter(means, "means")
+        if means.shape != (K, space.ambient_dim):
+            cols = " ".join(space.column_names())
+            raise ValueError(f"means must have shape (K={K}, {space.ambient_dim}) with columns "
+                             f"[{cols}], got {means.shape}")
+    means = space.validate(means, what="means")  # names the variable; normalises quaternions
+    if means.shape[0] != K:
+        raise ValueError(f"means has {means.shape[0]} rows, expected K={K} (len(weights))")
+    covs = _as_parameter(covariances, "covariances")
+    expected = (K, D) if covariance_type == "diag" else (K, D, D)
+    if covs.shape != expected:
+        raise ValueError(f"covariances must have shape {expected} for covariance_type="
+                         f"{covariance_type!r} (tangent dimension {D}), got {covs.shape}")
+    if covariance_type == "diag":
+        bad = np.argwhere(covs <= 0)
+        if bad.size:
+            raise ValueError(f"covariances[{bad[0][0]}] has a non-positive variance "
+                             f"{covs[tuple(bad[0])]} in column {bad[0][1]}")
+        return weights, means, covs
+    scale = np.sqrt(np.abs(np.einsum("kii->ki", covs)))
+    asym = np.abs(covs - np.swapaxes(covs, 1, 2)) - SYMMETRY_TOLERANCE * (
+        scale[:, :, None] * scale[:, None, :])
+    if np.any(asym > 0):
+        k = int(np.argwhere(asym > 0)[0][0])
+        raise ValueError(f"covariances[{k}] is not symmetric")
+    try:
+        np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError:
+        # Singular to rounding (a fit with reg_covar=0 on degenerate data) is loaded with
+        # the diagonal loading and warning of gaussian.precision_cholesky; indefinite is not.
+        eig = np.linalg.eigvalsh(covs)
+        bad = np.flatnonzero(eig[:, 0] < -1e-12 * np.maximum(eig[:, -1], 0.0))
+        if bad.size or np.any(eig[:, -1] <= 0):
+            k = int(bad[0]) if bad.size else int(np.argmin(eig[:, -1]))
+            raise ValueError(f"covariances[{k}] is not positive definite (smallest eigenvalue "
+                             f"{eig[k, 0]:.3g})") from None
+    return weights, means, covs
 
 
 def _check_int(name: str, value, minimum: int) -> None:

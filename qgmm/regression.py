@@ -95,7 +95,7 @@ class _Conditioner:
 
 
 def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _Conditioner:
-    key = (inputs, outputs, id(model.means_), id(model.covariances_), id(model.weights_))
+    key = (inputs, outputs, model.version_)  # a new version for every parameter change
     cache = model.__dict__.setdefault("_conditioners", {})
     if key in cache:
         return cache[key]

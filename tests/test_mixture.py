@@ -328,3 +328,93 @@ def test_estimator_protocol_get_set_params_and_clone(pose_truth):
     with pytest.raises(ValueError, match="covariance_type"):
         model.set_params(covariance_type="tied")
     assert model.covariance_type == "full"
+
+
+# ------------------------------------------------------------ from_parameters
+def test_from_parameters_equals_the_fitted_model(pose_truth):
+    X, _ = pose_truth.sample(600, random_state=3)
+    fitted = QGMM(pose_truth.space, 3, random_state=0).fit(X)
+    rebuilt = QGMM.from_parameters(fitted.space, fitted.weights_, fitted.means_,
+                                   fitted.covariances_, reg_covar=fitted.reg_covar)
+    assert rebuilt.n_components == 3 and rebuilt.reg_covar == fitted.reg_covar
+    np.testing.assert_array_equal(rebuilt.score_samples(X), fitted.score_samples(X))
+    np.testing.assert_array_equal(rebuilt.precisions_cholesky_, fitted.precisions_cholesky_)
+    parts = pose_truth.space.split(fitted.means_)
+    by_name = QGMM.from_parameters(fitted.space, fitted.weights_, parts, fitted.covariances_)
+    np.testing.assert_array_equal(by_name.means_, fitted.means_)
+
+
+def test_fitted_arrays_are_read_only_and_the_regression_cache_follows_them(pose_truth):
+    """In-place edits raise (they used to serve stale cached regressions), and every
+    parameter change gets a new version, which keys the regression cache."""
+    model = QGMM.from_parameters(pose_truth.space, pose_truth.weights_, pose_truth.means_,
+                                 pose_truth.covariances_)
+    query = {"position": np.array([0.3, 0.1, 0.0])}
+    before = model.regress(query, "orientation").mean
+    for name in ("weights_", "means_", "covariances_", "precisions_cholesky_"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(model, name)[0] *= 2.0
+        with pytest.raises(AttributeError):
+            setattr(model, name, getattr(model, name))
+    version = model.version_
+    rotated = pose_truth.means_.copy()
+    rotated[:, 3:] = Q.multiply(Q.from_rotvec(np.array([0.0, 0.0, 0.5])), rotated[:, 3:])
+    model._set_parameters(pose_truth.weights_, rotated, pose_truth.covariances_)
+    assert model.version_ != version
+    after = model.regress(query, "orientation").mean
+    fresh = QGMM.from_parameters(pose_truth.space, pose_truth.weights_, rotated,
+                                 pose_truth.covariances_).regress(query, "orientation").mean
+    np.testing.assert_array_equal(after, fresh)
+    assert Q.angle(after, before) > 0.1
+
+
+def test_pickled_model_stays_read_only_with_a_new_version(pose_truth):
+    import pickle
+
+    copy = pickle.loads(pickle.dumps(pose_truth))
+    assert not copy.means_.flags.writeable and copy.version_ != pose_truth.version_
+    X, _ = pose_truth.sample(50, random_state=1)
+    np.testing.assert_array_equal(copy.score_samples(X), pose_truth.score_samples(X))
+
+
+def _good_parameters():
+    space = Space(position=3, orientation="quaternion")
+    means = np.array([[0.0, 0, 0, 1, 0, 0, 0], [1.0, 0, 0, 0, 1, 0, 0]])
+    return space, np.array([0.4, 0.6]), means, np.stack([np.eye(6) * 0.1] * 2)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda w, m, c: (np.array([0.4, 0.7]), m, c), "sum to 1"),
+    (lambda w, m, c: (np.array([-0.4, 1.4]), m, c), "non-negative; component 0"),
+    (lambda w, m, c: (np.array([[0.4, 0.6]]), m, c), "1-D"),
+    (lambda w, m, c: (np.array([np.nan, 0.6]), m, c), "weights has non-finite"),
+    (lambda w, m, c: (w, m[:, :6], c), r"means must have shape \(K=2, 7\)"),
+    (lambda w, m, c: (w, m[:1], c), r"means must have shape \(K=2, 7\)"),
+    (lambda w, m, c: (w, np.where(np.arange(7) >= 3, 0.0, m), c), "zero quaternion at row 0"),
+    (lambda w, m, c: (w, m, c[:, :5, :5]), r"covariances must have shape \(2, 6, 6\)"),
+    (lambda w, m, c: (w, m, c * np.where(np.eye(6) > 0, 1.0, 0.0) - np.eye(6) * 0.2),
+     r"covariances\[0\] is not positive definite"),
+    (lambda w, m, c: (w, m, c + np.triu(np.ones((6, 6)), 1) * 0.01), r"covariances\[0\] is not "
+     "symmetric"),
+    (lambda w, m, c: (w, m, np.where(np.eye(6) > 0, np.inf, c)), "covariances has non-finite"),
+])
+def test_from_parameters_rejects_bad_parameters(change, message):
+    space, w, m, c = _good_parameters()
+    with pytest.raises(ValueError, match=message):
+        QGMM.from_parameters(space, *change(w, m, c))
+
+
+def test_from_parameters_diag_and_option_errors():
+    space, w, m, c = _good_parameters()
+    diag = QGMM.from_parameters(space, w, m, np.full((2, 6), 0.1), "diag", random_state=0)
+    full = QGMM.from_parameters(space, w, m, c)
+    X, _ = full.sample(20, random_state=0)
+    np.testing.assert_allclose(diag.score_samples(X), full.score_samples(X), rtol=1e-12)
+    with pytest.raises(ValueError, match=r"covariances\[1\] has a non-positive variance"):
+        QGMM.from_parameters(space, w, m, np.array([[0.1] * 6, [0.1] * 5 + [0.0]]), "diag")
+    with pytest.raises(ValueError, match="covariance_type"):
+        QGMM.from_parameters(space, w, m, c, "spherical")
+    with pytest.raises(ValueError, match="n_components is given by the length of weights"):
+        QGMM.from_parameters(space, w, m, c, n_components=2)
+    with pytest.raises(ValueError, match="space must be a qgmm.Space"):
+        QGMM.from_parameters({"position": 3}, w, m, c)
