@@ -697,6 +697,33 @@ class QGMM:
         self._check_fitted()
         return regress(self, inputs, output, covariance)
 
+    def condition(self, inputs: Mapping[str, ArrayLike],
+                  output: str | Sequence[str] | None = None) -> QGMM:
+        """The conditional mixture of ``output`` given ONE query (as gmr's ``GMM.condition``).
+
+        Parameters
+        ----------
+        inputs : dict ``{name: (dim,)}`` of observed values (one query; Euclidean
+            or quaternion variables).
+        output : a variable name, a list of names, or ``None`` for every variable
+            not in ``inputs``.
+
+        Returns
+        -------
+        QGMM over ``space.subspace(output)`` with the same K: weights are the
+        responsibilities ``h_k`` of the query (as in :meth:`regress`), means the
+        per-component predictions ``y_k`` (quaternions: ``exp`` of the conditional
+        tangent mean at the component mean) and covariances the Schur complements
+        ``S_k``, re-expressed in the chart at ``y_k`` (``J S_k Jᵀ`` with ``J`` the
+        chart-change differential, :func:`qgmm.regression.chart_jacobian`; see
+        docs/model.md). Its significant components are the modes of a multimodal
+        answer; :meth:`regress` blends them into one.
+        """
+        from .regression import condition
+
+        self._check_fitted()
+        return condition(self, inputs, output)
+
     # ------------------------------------------------------------------ io
     def save(self, path) -> None:
         """Write the model to a JSON file that :func:`qgmm.load` reads back exactly."""

@@ -134,6 +134,27 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     return result
 
 
+def _split_names(space: Space, inputs, output) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Input and output names, checked; ``output=None`` means every other variable."""
+    if not isinstance(inputs, Mapping) or not inputs:
+        raise ValueError("inputs must be a non-empty dict {variable name: values}")
+    in_names = tuple(inputs)
+    if output is None:
+        out_names = tuple(n for n in space.names if n not in inputs)
+        if not out_names:
+            raise ValueError(f"inputs {list(in_names)} leave no output variable")
+    else:
+        out_names = (output,) if isinstance(output, str) else tuple(output)
+    if not out_names:
+        raise ValueError("output must name at least one variable")
+    for n in in_names + out_names:
+        space.dim(n)  # raises a clear error for unknown names
+    overlap = set(in_names) & set(out_names)
+    if overlap:
+        raise ValueError(f"variables {sorted(overlap)} are both inputs and outputs")
+    return in_names, out_names
+
+
 def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
             covariance: bool = True) -> Regression:
     """Condition a fitted ``QGMM`` on ``inputs`` and predict ``output`` (see module docs).
@@ -142,17 +163,7 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     ``None``), about twice as fast for large batches.
     """
     space: Space = model.space
-    if not isinstance(inputs, Mapping) or not inputs:
-        raise ValueError("inputs must be a non-empty dict {variable name: values}")
-    in_names = tuple(inputs)
-    out_names = (output,) if isinstance(output, str) else tuple(output)
-    if not out_names:
-        raise ValueError("output must name at least one variable")
-    for n in in_names + out_names:
-        space.dim(n)  # raises a clear error for unknown names
-    overlap = set(in_names) & set(out_names)
-    if overlap:
-        raise ValueError(f"variables {sorted(overlap)} are both inputs and outputs")
+    in_names, out_names = _split_names(space, inputs, output)
     single = all(np.ndim(inputs[n]) <= (0 if space.dim(n) == 1 else 1) for n in in_names)
     X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
                        names=in_names, what="inputs")
@@ -168,6 +179,68 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
         mean, resp, logd = mean[0], resp[0], logd[0]
         cov = None if cov is None else cov[0]
     return Regression(mean, cov, resp, logd, cond.out_space)
+
+
+def condition(model, inputs: Mapping[str, ArrayLike],
+              output: str | Sequence[str] | None = None):
+    """The conditional mixture of ``output`` given one query (see :meth:`QGMM.condition`)."""
+    space: Space = model.space
+    in_names, out_names = _split_names(space, inputs, output)
+    values = {}
+    for n in in_names:
+        v = np.asarray(inputs[n])
+        if v.size != space.dim(n) or (v.ndim == 2 and v.shape[0] != 1) or v.ndim > 2:
+            raise ValueError(f"condition takes one query: inputs[{n!r}] must have shape "
+                             f"({space.dim(n)},), got {v.shape} (use regress for batches)")
+        values[n] = v.reshape(1, space.dim(n))
+    X = space.validate(values, names=in_names, what="inputs")
+    c = _conditioner(model, in_names, out_names)
+    Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, 1)
+    h = gaussian.log_density_stack(Z, c.prec_in, "full", c.log_det_in)
+    h += c.log_pi[:, None]
+    log_density = gaussian.normalize_log_in_place(h)
+    if not np.all(np.isfinite(h)):
+        raise ValueError(f"the query is too far from every component to condition on "
+                         f"(log density of the inputs {log_density[0]})")
+    U = np.matmul(c.gain, Z)  # (K, t_out, 1) conditional tangent means in each chart
+    K = U.shape[0]
+    means = np.empty((K, c.a_out))
+    jac = np.broadcast_to(np.eye(c.t_out), (K, c.t_out, c.t_out)).copy()
+    for b in c.blocks:
+        if b.is_quat:
+            u = U[:, b.t:b.t + 3, :]
+            means[:, b.a:b.a + 4] = quat.canonical(np.matmul(b.base, _exp_half_cm(u))[:, :, 0])
+            jac[:, b.t:b.t + 3, b.t:b.t + 3] = chart_jacobian(u[:, :, 0])
+        else:
+            means[:, b.a:b.a + b.d] = (b.base + U[:, b.t:b.t + b.d, :])[:, :, 0]
+    # S_k lives in the chart at the component mean; re-express it at the new mean
+    cov = jac @ c.cond_cov @ np.swapaxes(jac, 1, 2)
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    ctype = model.covariance_type
+    if ctype == "diag":  # no cross-covariances: u_k = 0 and the conditional stays diagonal
+        cov = np.diagonal(cov, axis1=1, axis2=2)
+    return model._like(c.out_space, h[:, 0], means, cov, ctype)
+
+
+def chart_jacobian(u: Array) -> Array:
+    """Differential of the world-chart change from ``mu`` to ``exp_map(mu, u)``, ``(..., 3, 3)``.
+
+    A point at ``u + δ`` in the chart at ``mu`` is at ``J(u) δ + O(|u| |δ|²)`` in the
+    chart at ``exp_map(mu, u)``, with ``J`` the left Jacobian of SO(3):
+    ``J(u) = I + (1 - cos θ)/θ² [u]ₓ + (θ - sin θ)/θ³ [u]ₓ²``, ``θ = |u|``
+    (``exp(u + δ) = exp(J(u) δ) exp(u)`` to first order in δ).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    theta2 = np.sum(u * u, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    skew = np.zeros((*u.shape[:-1], 3, 3))
+    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -u[..., 2], u[..., 1], -u[..., 0]
+    skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = u[..., 2], -u[..., 1], u[..., 0]
+    return np.eye(3) + a[..., None, None] * skew + b[..., None, None] * (skew @ skew)
 
 
 def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
