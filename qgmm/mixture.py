@@ -724,6 +724,37 @@ class QGMM:
         self._check_fitted()
         return condition(self, inputs, output)
 
+    def transform(self, rotation: ArrayLike, translation: ArrayLike = (0.0, 0.0, 0.0)) -> QGMM:
+        """The model of the poses moved by the rigid transform ``T = (rotation, translation)``.
+
+        ``T`` acts on the left: ``position' = R(r) position + t`` and
+        ``q' = r ⊗ q`` for the model's quaternion variable; other variables (time)
+        are unchanged. Exact in the world-frame chart: means move as the poses, and
+        each covariance's position and rotation-vector blocks (with their cross
+        terms) are rotated by ``R(r)``; ``score_samples`` of moved data under the
+        moved model equals the original scores.
+
+        Parameters
+        ----------
+        rotation : (4,) quaternion ``[w, x, y, z]`` (normalised; ``r`` and ``-r`` give
+            the same model) or a scipy ``Rotation``.
+        translation : (3,) in the units of ``position``.
+
+        Returns
+        -------
+        QGMM with full covariances (a diagonal model's rotated covariances are not
+        diagonal), the same space, weights and hyperparameters.
+
+        Raises
+        ------
+        ValueError
+            when the space has no 3-D variable named ``position`` or not exactly one
+            quaternion variable (naming what is missing), or for a bad transform.
+        """
+        from .transform import transform_model
+
+        return transform_model(self, rotation, translation)
+
     # ------------------------------------------------------------------ io
     def save(self, path) -> None:
         """Write the model to a JSON file that :func:`qgmm.load` reads back exactly."""
