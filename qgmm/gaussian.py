@@ -61,6 +61,22 @@ def precision_cholesky(covariances: Array, covariance_type: str) -> Array:
     return out
 
 
+def consistent_covariances(covariances: Array, prec_chol: Array, covariance_type: str
+                           ) -> Array:
+    """``covariances`` unchanged when they are positive definite, else the regularised
+    covariances ``(U Uᵀ)⁻¹`` that the precision Cholesky factors ``U`` stand for."""
+    if covariance_type == "diag":
+        if np.all(covariances > np.finfo(float).tiny):
+            return covariances
+        return 1.0 / (prec_chol * prec_chol)
+    try:
+        np.linalg.cholesky(covariances)
+        return covariances
+    except np.linalg.LinAlgError:
+        lower = np.swapaxes(np.linalg.inv(prec_chol), 1, 2)  # U = L⁻ᵀ, so L = (U⁻¹)ᵀ
+        return np.matmul(lower, np.swapaxes(lower, 1, 2))
+
+
 def _precision_cholesky_one(cov: Array, k: int) -> Array:
     D = cov.shape[0]
     jitter = 0.0
@@ -89,22 +105,62 @@ def log_det_precision(prec_chol: Array, covariance_type: str) -> Array:
 def log_density_stack(Z: Array, prec_chol: Array, covariance_type: str, log_det: Array) -> Array:
     """Log densities ``(K, n)`` of component-major tangent vectors ``Z (K, D, n)``."""
     D = Z.shape[1]
-    if covariance_type == "diag":
-        Y = Z * prec_chol[:, :, None]
-    else:
-        Y = np.matmul(np.swapaxes(prec_chol, 1, 2), Z)  # U_kᵀ z
-    Y *= Y
-    maha = np.sum(Y, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if covariance_type == "diag":
+            Y = Z * prec_chol[:, :, None]
+        else:
+            Y = np.matmul(np.swapaxes(prec_chol, 1, 2), Z)  # U_kᵀ z
+        Y *= Y
+        maha = np.sum(Y, axis=1)
     maha += D * LOG_2PI
     maha *= -0.5
     maha += log_det[:, None]
+    finite = np.isfinite(maha)
+    if finite.all():
+        return maha
+    maha[np.isnan(maha)] = -np.inf  # inf - inf inside the product: overflow, i.e. very far
+    far = ~finite.any(axis=0)
+    if far.any():
+        _floor_far_columns(maha, Z, prec_chol, covariance_type, np.flatnonzero(far))
     return maha
+
+
+#: Log density given to a sample whose Mahalanobis distance to every component
+#: overflows float64 (log density below about -9e307): the nearest component
+#: gets this value (so it takes the whole responsibility), the others -inf.
+FAR_LOG_DENSITY = -0.5 * float(np.finfo(np.float64).max)
+
+
+def _floor_far_columns(out: Array, Z: Array, prec_chol: Array, covariance_type: str,
+                       cols: NDArray[np.intp]) -> None:
+    """Columns ``cols`` of ``out (K, n)`` overflowed for every component: find the nearest
+    component (smallest Mahalanobis distance, computed in scaled arithmetic) of each."""
+    Zc = Z[:, :, cols]  # (K, D, m)
+    scale = np.max(np.abs(Zc), axis=1, keepdims=True)  # (K, 1, m), > 0 since it overflowed
+    scale = np.where(scale > 0, scale, 1.0)
+    Zs = Zc / scale
+    if covariance_type == "diag":
+        Y = Zs * prec_chol[:, :, None]
+    else:
+        Y = np.matmul(np.swapaxes(prec_chol, 1, 2), Zs)
+    with np.errstate(over="ignore", divide="ignore"):
+        ymax = np.max(np.abs(Y), axis=1)  # (K, m)
+        ysafe = np.where(ymax > 0, ymax, 1.0)
+        # log maha = 2 log scale + 2 log ymax + log |Y / ymax|²
+        log_maha = 2.0 * (np.log(scale[:, 0, :]) + np.log(ysafe)) + np.log(
+            np.sum((Y / ysafe[:, None, :]) ** 2, axis=1))
+    log_maha = np.where(np.isfinite(log_maha), log_maha, np.inf)
+    nearest = np.argmin(log_maha, axis=0)
+    out[:, cols] = -np.inf
+    out[nearest, cols] = FAR_LOG_DENSITY
 
 
 def normalize_log_in_place(log_p: Array) -> Array:
     """Turn ``(K, n)`` log joint values into responsibilities in place; return
     the ``(n,)`` log-sum-exp (log-likelihood of each sample)."""
     top = np.max(log_p, axis=0)
+    if np.isnan(top).any():
+        raise ValueError("log densities are NaN: the model's parameters are not finite")
     top = np.where(np.isfinite(top), top, 0.0)
     log_p -= top
     np.exp(log_p, out=log_p)

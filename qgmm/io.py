@@ -80,21 +80,40 @@ def save_model(model: QGMM, path_or_file: PathLike | IO[str]) -> None:
 
 def load(path_or_file: PathLike | IO[str] | bytes) -> QGMM:
     """Read a model file written by :meth:`QGMM.save` (a path, open file or bytes)."""
-    if isinstance(path_or_file, bytes):
-        source, text = "<bytes>", path_or_file.decode("utf-8", errors="replace")
+    raw: str | bytes
+    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
+        source, raw = "<bytes>", bytes(path_or_file)
     elif hasattr(path_or_file, "read"):
-        source, text = getattr(path_or_file, "name", "<file>"), path_or_file.read()
-    else:
-        source = str(path_or_file)
+        source, raw = str(getattr(path_or_file, "name", "<file>")), path_or_file.read()
+    elif isinstance(path_or_file, (str, os.PathLike)):
+        source = os.fsdecode(path_or_file)
         try:
-            text = Path(path_or_file).read_text(encoding="utf-8")
+            raw = Path(path_or_file).read_bytes()
         except OSError as exc:
-            raise ValueError(f"{source}: cannot read model file ({exc.strerror})") from None
+            raise ValueError(f"{source}: cannot read model file "
+                             f"({exc.strerror or type(exc).__name__})") from None
+    else:
+        raise ValueError("load expects a path, an open file or bytes, got "
+                         f"{type(path_or_file).__name__}")
+    if isinstance(raw, (bytes, bytearray)):
+        try:
+            text = bytes(raw).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{source}: not a qgmm model file (not UTF-8 text: byte "
+                             f"{exc.start})") from None
+    elif isinstance(raw, str):
+        text = raw
+    else:
+        raise ValueError(f"{source}: reading gave {type(raw).__name__}, not text")
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{source}: not a qgmm model file (invalid JSON at line {exc.lineno}, "
                          f"column {exc.colno}: {exc.msg})") from None
+    except RecursionError:
+        raise ValueError(f"{source}: not a qgmm model file (JSON nested too deeply)") from None
+    except ValueError as exc:  # e.g. an integer literal of more than 4300 digits
+        raise ValueError(f"{source}: not a qgmm model file ({exc})") from None
     return model_from_dict(doc, source)
 
 
@@ -105,7 +124,7 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
 
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise fail(f"not a qgmm model file (expected \"format\": \"{FORMAT}\")")
-    if doc.get("version") != VERSION:
+    if type(doc.get("version")) is not int or doc.get("version") != VERSION:
         raise fail(f"model file version {doc.get('version')!r} is not supported "
                    f"(this qgmm reads version {VERSION})")
     missing = [k for k in ("space", "n_components", "covariance_type", "weights", "means",
@@ -115,12 +134,21 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
     if doc.get("conventions", CONVENTIONS) != CONVENTIONS:
         raise fail("model file uses other conventions than this qgmm: "
                    f"{doc.get('conventions')!r}")
+    spec = doc["space"]
+    if not (isinstance(spec, list) and all(isinstance(p, list) and len(p) == 2
+                                           and isinstance(p[0], str) for p in spec)):
+        raise fail(f"damaged model file: \"space\" must be a list of [name, dim or "
+                   f"\"quaternion\"] pairs, got {spec!r:.200}")
+    if len({p[0] for p in spec}) != len(spec):
+        raise fail(f"damaged model file: a variable is repeated in \"space\" {spec!r:.200}")
     try:
-        space = Space(**{str(n): s for n, s in doc["space"]})
+        space = Space(**{n: s for n, s in spec})
     except (TypeError, ValueError) as exc:
-        raise fail(f"damaged model file: bad space {doc['space']!r} ({exc})") from None
+        raise fail(f"damaged model file: bad space {spec!r:.200} ({exc})") from None
     K, ctype = doc["n_components"], doc["covariance_type"]
     hyper = doc.get("hyperparameters", {})
+    if not isinstance(hyper, dict):
+        raise fail(f"damaged model file: \"hyperparameters\" must be an object, got {hyper!r:.80}")
     try:
         model = QGMM(space, K, covariance_type=ctype, random_state=doc.get("random_state"),
                      **{h: hyper[h] for h in _HYPER if h in hyper})
@@ -131,30 +159,82 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
     weights = _array(doc["weights"], (K,), "weights", fail)
     means = _array(doc["means"], (K, space.ambient_dim), "means", fail)
     covs = _array(doc["covariances"], cov_shape, "covariances", fail)
-    if np.any(weights < 0) or abs(weights.sum() - 1.0) > 1e-9:
-        raise fail("damaged model file: weights must be non-negative and sum to 1")
+    if np.any(weights <= 0) or abs(weights.sum() - 1.0) > 1e-9:
+        raise fail("damaged model file: weights must be positive and sum to 1")
+    _check_covariances(covs, ctype, fail)
     for name in space.quaternion_names:
         norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
         if np.any(np.abs(norms - 1.0) > 1e-9):
             raise fail(f"damaged model file: mean of {name!r} is not a unit quaternion")
     model.weights_, model.means_, model.covariances_ = weights, means, covs
-    try:
-        model.precisions_cholesky_ = gaussian.precision_cholesky(covs, ctype)
-    except ValueError as exc:
-        raise fail(f"damaged model file: {exc}") from None
-    fit = doc.get("fit", {})
-    model.converged_ = bool(fit.get("converged", False))
-    model.n_iter_ = int(fit.get("n_iter", 0))
-    model.lower_bound_ = float(fit.get("lower_bound", float("nan")))
-    model.history_ = [float(v) for v in fit.get("history", [])]
+    prec = gaussian.precision_cholesky(covs, ctype)  # positive definite: checked above
+    if not np.all(np.isfinite(prec)):
+        raise fail("damaged model file: covariances are too close to singular for float64")
+    model.precisions_cholesky_ = prec
+    converged, n_iter, lower_bound, history = _fit_block(doc.get("fit", {}), fail)
+    model.converged_, model.n_iter_ = converged, n_iter
+    model.lower_bound_, model.history_ = lower_bound, history
     model._conditioners = {}
     return model
 
 
+def _check_covariances(covs: np.ndarray, ctype: str, fail) -> None:
+    """Finite (checked before), symmetric and positive definite, per component."""
+    if ctype == "diag":
+        bad = np.flatnonzero(~np.all(covs > 0, axis=1))
+        if bad.size:
+            raise fail(f"damaged model file: covariance of component {bad[0]} has a "
+                       "non-positive variance")
+        return
+    asym = np.abs(covs - np.swapaxes(covs, 1, 2))
+    scale = np.sqrt(np.abs(np.diagonal(covs, axis1=1, axis2=2)))
+    bound = 1e-9 * scale[:, :, None] * scale[:, None, :]
+    bad = np.flatnonzero(np.any(asym > bound, axis=(1, 2)))
+    if bad.size:
+        raise fail(f"damaged model file: covariance of component {bad[0]} is not symmetric")
+    for k in range(covs.shape[0]):
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                lower = np.linalg.cholesky(covs[k])
+        except np.linalg.LinAlgError:
+            lower = None
+        if lower is None or not np.all(np.isfinite(lower)):
+            raise fail(f"damaged model file: covariance of component {k} is not positive "
+                       "definite")
+
+
+def _fit_block(fit, fail) -> tuple[bool, int, float, list[float]]:
+    """The optional ``"fit"`` record: converged, n_iter, lower_bound, history."""
+    if not isinstance(fit, dict):
+        raise fail(f"damaged model file: \"fit\" must be an object, got {fit!r:.80}")
+    converged = fit.get("converged", False)
+    if not isinstance(converged, bool):
+        raise fail(f"damaged model file: fit.converged must be true or false, got "
+                   f"{converged!r:.80}")
+    n_iter = fit.get("n_iter", 0)
+    if type(n_iter) is not int or n_iter < 0:
+        raise fail(f"damaged model file: fit.n_iter must be an integer >= 0, got {n_iter!r:.80}")
+    lower_bound = fit.get("lower_bound", None)
+    if lower_bound is None:
+        lower_bound = float("nan")
+    if type(lower_bound) not in (int, float):
+        raise fail(f"damaged model file: fit.lower_bound must be a number, got "
+                   f"{lower_bound!r:.80}")
+    history = fit.get("history", [])
+    if not isinstance(history, list) or not all(type(v) in (int, float) for v in history):
+        raise fail("damaged model file: fit.history must be a list of numbers")
+    try:
+        return converged, n_iter, float(lower_bound), [float(v) for v in history]
+    except OverflowError:  # an integer beyond the float range
+        raise fail("damaged model file: a fit value is out of the float range") from None
+
+
 def _array(value, shape, what, fail) -> np.ndarray:
+    if isinstance(value, (str, bytes, dict)) or value is None:
+        raise fail(f"damaged model file: {what} is not a numeric array")
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError, RecursionError):
         raise fail(f"damaged model file: {what} is not a numeric array") from None
     if arr.shape != shape:
         raise fail(f"damaged model file: {what} has shape {arr.shape}, expected {shape}")

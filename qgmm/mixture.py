@@ -29,6 +29,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from . import gaussian
@@ -175,7 +176,7 @@ class QGMM:
             setattr(self, name, value)
         try:
             self._check_params()
-        except ValueError:
+        except BaseException:
             for name, value in previous.items():  # a rejected change leaves the model as it was
                 setattr(self, name, value)
             raise
@@ -197,24 +198,39 @@ class QGMM:
             )
         if self.init_params not in INIT_PARAMS:
             raise ValueError(f"init_params must be one of {INIT_PARAMS}, got {self.init_params!r}")
-        if not (np.isfinite(self.reg_covar) and self.reg_covar >= 0):
-            raise ValueError(f"reg_covar must be a non-negative number, got {self.reg_covar!r}")
-        if not (np.isfinite(self.tol) and self.tol >= 0):
-            raise ValueError(f"tol must be a non-negative number, got {self.tol!r}")
+        _check_number("reg_covar", self.reg_covar)
+        _check_number("tol", self.tol)
+        if not isinstance(self.warm_start, (bool, np.bool_)):
+            raise ValueError(f"warm_start must be True or False, got {self.warm_start!r}")
+        _check_int("verbose", self.verbose, 0)
+        _check_random_state("random_state", self.random_state)
         K = self.n_components
         if self.weights_init is not None:
-            w = np.asarray(self.weights_init, dtype=float)
-            if w.shape != (K,) or np.any(w < 0) or not np.all(np.isfinite(w)) or w.sum() <= 0:
+            w = _float_array("weights_init", self.weights_init)
+            if w.shape != (K,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.max() > 0:
                 raise ValueError(
                     f"weights_init must be {K} non-negative finite numbers with a positive sum, "
-                    f"got shape {w.shape}"
+                    f"got {w.tolist() if w.size <= 8 else f'shape {w.shape}'}"
                 )
         if self.means_init is not None:
-            m = np.asarray(self.means_init, dtype=float)
+            m = _float_array("means_init", self.means_init)
             if m.shape != (K, self.space.ambient_dim):
                 raise ValueError(
                     f"means_init must have shape ({K}, {self.space.ambient_dim}), got {m.shape}"
                 )
+            self.space.validate(m, what="means_init")  # finite, non-zero quaternions
+
+    def _check_warm_start(self) -> bool:
+        """The previous fit can be continued: same space, K and covariance layout."""
+        K, D = self.n_components, self.space.tangent_dim
+        shape = (K, D) if self.covariance_type == "diag" else (K, D, D)
+        if self.means_.shape != (K, self.space.ambient_dim) or self.covariances_.shape != shape:
+            raise ValueError(
+                f"warm_start: the previous fit has means {self.means_.shape} and covariances "
+                f"{self.covariances_.shape}, but n_components={K}, covariance_type="
+                f"{self.covariance_type!r} and this space need {shape}; set warm_start=False "
+                "to refit from scratch")
+        return True
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "means_"):
@@ -253,13 +269,16 @@ class QGMM:
         if N < K:
             raise ValueError(f"X has {N} samples, fewer than n_components={K}")
         weights = _check_sample_weight(sample_weight, N)
+        if callback is not None and not callable(callback):
+            raise ValueError(f"callback must be a function of one FitProgress, got {callback!r}")
+        _check_moments_fit(self.space, X)
         if init_labels is not None:
             init_labels = np.asarray(init_labels)
             if init_labels.shape != (N,) or not np.issubdtype(init_labels.dtype, np.integer) \
                     or init_labels.min() < 0 or init_labels.max() >= K:
                 raise ValueError(f"init_labels must be {N} integers in 0..{K - 1}")
         rng = np.random.default_rng(self.random_state)
-        warm = self.warm_start and hasattr(self, "means_")
+        warm = self.warm_start and hasattr(self, "means_") and self._check_warm_start()
         n_init = 1 if warm else self.n_init
 
         best = None
@@ -278,6 +297,10 @@ class QGMM:
         self.weights_, self.means_, self.covariances_ = best["params"]
         self.precisions_cholesky_ = gaussian.precision_cholesky(
             self.covariances_, self.covariance_type)
+        # A singular covariance (reg_covar=0 on identical rows) was loaded with jitter:
+        # keep the covariance the densities use, so sample, save and load agree with it.
+        self.covariances_ = gaussian.consistent_covariances(
+            self.covariances_, self.precisions_cholesky_, self.covariance_type)
         self.converged_ = best["converged"]
         self.n_iter_ = best["n_iter"]
         self.lower_bound_ = best["lower_bound"]
@@ -469,6 +492,7 @@ class QGMM:
         pi, means, covs = params
         if self.weights_init is not None:
             pi = np.asarray(self.weights_init, dtype=float)
+            pi = pi / pi.max()  # no overflow of the sum for weights near 1e308
             pi = pi / pi.sum()
         if self.means_init is not None:
             means = self.space.canonicalize(self.space.validate(self.means_init, what="means_init"))
@@ -548,14 +572,30 @@ class QGMM:
         """
         self._check_fitted()
         _check_int("n_samples", n_samples, 1)
+        _check_random_state("random_state", random_state)
         rng = np.random.default_rng(self.random_state if random_state is None else random_state)
         labels = rng.choice(self.n_components, size=n_samples, p=self.weights_)
-        chol = np.linalg.cholesky(gaussian.as_full(self.covariances_, self.covariance_type))
         Z = rng.standard_normal((n_samples, self.space.tangent_dim))
-        for k in range(self.n_components):
-            members = labels == k
-            Z[members] = Z[members] @ chol[k].T
-        return exp_at(self.space, self.means_[labels], Z), labels
+        # z = U⁻ᵀ e has covariance (U Uᵀ)⁻¹ = Σ for the precision Cholesky factor U: the
+        # factor the densities use, which exists for every covariance fit or load accepted.
+        prec = self.precisions_cholesky_
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.covariance_type == "diag":
+                Z /= prec[labels]
+            else:
+                for k in range(self.n_components):
+                    members = np.flatnonzero(labels == k)
+                    if members.size:
+                        Z[members] = scipy.linalg.solve_triangular(
+                            prec[k], Z[members].T, trans="T", lower=False).T
+        if not np.all(np.isfinite(Z)):
+            raise ValueError("cannot sample: the model's covariances overflow float64 "
+                             f"(largest variance {np.max(self.covariances_):.3g})")
+        X = exp_at(self.space, self.means_[labels], Z)
+        if not np.all(np.isfinite(X)):
+            raise ValueError("cannot sample: means plus deviations overflow float64 "
+                             "(means or covariances near 1e308)")
+        return X, labels
 
     # ------------------------------------------------------------ marginals
     def marginal(self, names: Sequence[str]) -> QGMM:
@@ -568,6 +608,9 @@ class QGMM:
         self._check_fitted()
         if isinstance(names, str):
             names = [names]
+        if not isinstance(names, Sequence) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"names must be a variable name or a list of names among "
+                             f"{list(self.space.names)}, got {names!r}")
         sub = self.space.subspace(names)
         a_idx = self.space.ambient_index(names)
         t_idx = self.space.tangent_index(names)
@@ -645,22 +688,71 @@ class _EStep:
 
 
 def _check_int(name: str, value, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_number(name: str, value) -> None:
+    """A finite, non-negative real scalar (not a bool, string or array)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+            value, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+
+
+def _check_random_state(name: str, value) -> None:
+    """What ``np.random.default_rng`` accepts that can be stated plainly: ``None``, an
+    integer >= 0, a ``Generator``, ``BitGenerator`` or ``SeedSequence``."""
+    if value is None or isinstance(value, (np.random.Generator, np.random.BitGenerator,
+                                           np.random.SeedSequence)):
+        return
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 0:
+        raise ValueError(f"{name} must be None, an integer >= 0 or a numpy Generator, "
+                         f"got {value!r}")
+
+
+def _float_array(name: str, value) -> Array:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be an array of numbers, got {value!r:.80}") from None
+
+
+#: Largest Euclidean value EM accepts: beyond it second moments overflow float64.
+MAX_ABS_VALUE = 1e150
+
+
+def _check_moments_fit(space: Space, X: Array) -> None:
+    """EM sums squared deviations: values beyond ``MAX_ABS_VALUE`` would overflow them."""
+    for name in space.euclidean_names:
+        block = X[:, space.columns(name)]
+        big = np.flatnonzero(np.max(np.abs(block), axis=1) > MAX_ABS_VALUE)
+        if big.size:
+            raise ValueError(
+                f"X: variable {name!r} has a value of {block[big[0]].max():.3g} at row "
+                f"{big[0]}; values beyond ±{MAX_ABS_VALUE:g} overflow the covariances "
+                "(rescale the data, e.g. to other units)")
 
 
 def _check_sample_weight(sample_weight, N: int) -> Array:
     if sample_weight is None:
         return np.ones(N)
-    w = np.asarray(sample_weight, dtype=np.float64)
+    w = _float_array("sample_weight", sample_weight)
     if w.shape != (N,):
         raise ValueError(f"sample_weight must have shape ({N},), got {w.shape}")
     bad = np.flatnonzero(~np.isfinite(w) | (w < 0))
     if bad.size:
         raise ValueError(f"sample_weight must be finite and non-negative; row {bad[0]} "
                          f"is {w[bad[0]]}")
-    if w.sum() <= 0:
+    top = w.max()
+    if top <= 0:
         raise ValueError("sample_weight sums to zero")
+    with np.errstate(over="ignore"):
+        total = w.sum()
+    if not np.isfinite(total) or total < 1e-250:  # rescale: only ratios matter
+        w = w / top
     return w
 
 

@@ -101,10 +101,14 @@ def canonical(q: ArrayLike) -> Array:
 def normalize(q: ArrayLike) -> Array:
     """Scale quaternions ``(..., 4)`` to unit norm (zero quaternions are an error)."""
     q = _as_quat(q)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(norm == 0.0) or not np.all(np.isfinite(norm)):
-        raise ValueError("cannot normalise a zero or non-finite quaternion")
-    return q / norm
+    if not np.all(np.isfinite(q)):
+        raise ValueError("cannot normalise a non-finite quaternion")
+    norm = _norm(q)[..., None]  # no overflow for components above 1e154
+    if np.any(norm == 0.0):
+        raise ValueError("cannot normalise a zero quaternion")
+    big = np.max(np.abs(q), axis=-1, keepdims=True)
+    safe = np.where(big > 0.0, big, 1.0)
+    return (q / safe) / (norm / safe)
 
 
 def to_rotvec(q: ArrayLike) -> Array:
@@ -134,10 +138,27 @@ def from_rotvec(d: ArrayLike) -> Array:
     which is the same rotation.
     """
     d = _as_vec3(d)
-    half = 0.5 * np.sqrt(np.einsum("...i,...i->...", d, d))
-    # sin(h) / h written with np.sinc, which is exact at h = 0.
-    vec_scale = 0.5 * np.sinc(half / np.pi)
+    with np.errstate(over="ignore"):
+        half = 0.5 * np.sqrt(np.einsum("...i,...i->...", d, d))
+    if not np.all(np.isfinite(half)):  # |d|² overflowed (|d| > 1e154): the norm, scaled
+        if not np.all(np.isfinite(d)):
+            raise ValueError("cannot exponentiate a non-finite rotation vector")
+        half = 0.5 * _norm(d)
+        # sin(h)/h underflows harmlessly; written so that it stays finite
+        vec_scale = np.where(half > 1.0, 0.5 * np.sin(half) / np.where(half > 1.0, half, 1.0),
+                             0.5 * np.sinc(np.minimum(half, 1.0) / np.pi))
+    else:
+        # sin(h) / h written with np.sinc, which is exact at h = 0.
+        vec_scale = 0.5 * np.sinc(half / np.pi)
     return np.concatenate([np.cos(half)[..., None], d * vec_scale[..., None]], axis=-1)
+
+
+def _norm(v: Array) -> Array:
+    """Euclidean norms over the last axis that do not overflow for entries up to 1.8e308."""
+    big = np.max(np.abs(v), axis=-1, keepdims=True)
+    safe = np.where(big > 0.0, big, 1.0)
+    scaled = v / safe
+    return safe[..., 0] * np.sqrt(np.einsum("...i,...i->...", scaled, scaled))
 
 
 def log_map(mu: ArrayLike, q: ArrayLike) -> Array:
@@ -213,7 +234,16 @@ def markley_from_scatter(scatter: ArrayLike) -> Array:
     This is Markley's mean when ``scatter = sum_i w_i q_i q_i^T``; the EM
     M-step accumulates the scatter over chunks of data and calls this once.
     """
-    _, vectors = np.linalg.eigh(np.asarray(scatter, dtype=np.float64))
+    scatter = np.asarray(scatter, dtype=np.float64)
+    if scatter.shape[-2:] != (4, 4):
+        raise ValueError(f"expected (..., 4, 4) scatter matrices, got shape {scatter.shape}")
+    if not np.all(np.isfinite(scatter)):
+        raise ValueError("cannot average rotations: the scatter matrix has non-finite entries "
+                         "(NaN or overflowing weights)")
+    # Scaling changes no eigenvector; LAPACK's eigh fails to converge on entries above 1e150.
+    top = np.max(np.abs(scatter), axis=(-2, -1), keepdims=True)
+    scatter = scatter / np.where(top > 0.0, top, 1.0)
+    _, vectors = np.linalg.eigh(scatter)
     return canonical(vectors[..., :, -1])
 
 
@@ -235,8 +265,7 @@ def from_matrix(matrix: ArrayLike) -> Array:
 
 def to_matrix(q: ArrayLike) -> Array:
     """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` (normalised first)."""
-    q = _as_quat(q)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = normalize(q)
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack(
         [

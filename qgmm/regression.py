@@ -145,9 +145,19 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     if not isinstance(inputs, Mapping) or not inputs:
         raise ValueError("inputs must be a non-empty dict {variable name: values}")
     in_names = tuple(inputs)
-    out_names = (output,) if isinstance(output, str) else tuple(output)
+    if isinstance(output, str):
+        out_names: tuple[str, ...] = (output,)
+    elif isinstance(output, Sequence) and all(isinstance(n, str) for n in output):
+        out_names = tuple(output)
+    else:
+        raise ValueError(f"output must be a variable name or a list of names among "
+                         f"{list(space.names)}, got {output!r}")
     if not out_names:
         raise ValueError("output must name at least one variable")
+    if not all(isinstance(n, str) for n in in_names):
+        raise ValueError(f"inputs must be keyed by variable names, got {list(in_names)!r}")
+    if not isinstance(covariance, (bool, np.bool_)):
+        raise ValueError(f"covariance must be True or False, got {covariance!r}")
     for n in in_names + out_names:
         space.dim(n)  # raises a clear error for unknown names
     overlap = set(in_names) & set(out_names)
@@ -164,6 +174,14 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     else:
         mean, cov, resp, logd = (None if p[0] is None else np.concatenate(p)
                                  for p in zip(*parts, strict=True))
+    bad = ~np.isfinite(mean).all(axis=1)
+    if cov is not None:
+        bad |= ~np.isfinite(cov).all(axis=(1, 2))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"inputs row {row}: the regression overflows float64 (the query is "
+                         f"astronomically far from every component); {int(bad.sum())} row(s) "
+                         "in all")
     if single:
         mean, resp, logd = mean[0], resp[0], logd[0]
         cov = None if cov is None else cov[0]
@@ -226,10 +244,15 @@ def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> 
 
 def _exp_half_cm(U: Array) -> Array:
     """``exp(u / 2)`` of component-major rotation vectors ``(K, 3, M)`` -> ``(K, 4, M)``."""
-    half = U[:, 0] * U[:, 0]
-    half += U[:, 1] * U[:, 1]
-    half += U[:, 2] * U[:, 2]
+    with np.errstate(over="ignore"):
+        half = U[:, 0] * U[:, 0]
+        half += U[:, 1] * U[:, 1]
+        half += U[:, 2] * U[:, 2]
     np.sqrt(half, out=half)
+    if not np.all(np.isfinite(half)):  # |u|² overflowed: a query astronomically far away
+        half = np.linalg.norm(U / np.maximum(np.max(np.abs(U), axis=1, keepdims=True),
+                                             np.finfo(float).tiny), axis=1)
+        half *= np.max(np.abs(U), axis=1)
     half *= 0.5
     out = np.empty((U.shape[0], 4, U.shape[2]))
     np.cos(half, out=out[:, 0])

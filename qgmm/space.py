@@ -174,6 +174,13 @@ class Space:
 
     @classmethod
     def from_dict(cls, spec: Mapping[str, int | str]) -> Space:
+        """Inverse of :meth:`to_dict`: ``{name: dim or "quaternion"}`` in column order."""
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"a Space spec must be a dict {{name: dim or 'quaternion'}}, "
+                             f"got {type(spec).__name__}")
+        bad = [k for k in spec if not isinstance(k, str) or not k]
+        if bad:
+            raise ValueError(f"variable names must be non-empty strings, got {bad!r}")
         return cls(**dict(spec))
 
     def __eq__(self, other: object) -> bool:
@@ -261,7 +268,16 @@ class Space:
             d = self.dim(n)
             if self.is_quaternion(n):
                 block = out[:, offset:offset + d]
-                norm = np.sqrt(np.einsum("ij,ij->i", block, block))
+                with np.errstate(over="ignore"):
+                    norm = np.sqrt(np.einsum("ij,ij->i", block, block))
+                huge = np.flatnonzero(~np.isfinite(norm))
+                if huge.size:  # components above 1e154 overflow the norm: scale those rows
+                    if not owned:
+                        out, owned = out.copy(), True
+                    rows = out[huge, offset:offset + d]
+                    rows /= np.max(np.abs(rows), axis=1, keepdims=True)
+                    out[huge, offset:offset + d] = rows
+                    norm[huge] = np.sqrt(np.einsum("ij,ij->i", rows, rows))
                 zero = np.flatnonzero(norm < 1e-12)
                 if zero.size:
                     raise ValueError(
