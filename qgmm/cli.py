@@ -17,6 +17,7 @@ converged); a second Ctrl-C aborts without saving (status 130).
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -65,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--n-init", type=_positive_int, default=1)
     f.add_argument("--init", choices=("kmeans++", "random", "random_from_data"),
                    default="kmeans++")
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--seed", type=_seed, default=0)
     f.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
 
     i = sub.add_parser("info", help="summarise a model file",
@@ -78,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("n", type=_positive_int, metavar="N")
     s.add_argument("--out", "-o", required=True,
                    help="output file: .csv, .tum or .npz (pose variables), else .csv")
-    s.add_argument("--seed", type=int, default=None)
+    s.add_argument("--seed", type=_seed, default=None)
 
     r = sub.add_parser("reachable", help="sample the reachable space of a URDF robot",
                        description="Poses of a link at N joint vectors drawn uniformly "
@@ -87,7 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("n", type=_positive_int, metavar="N")
     r.add_argument("--out", "-o", required=True, help="output pose file (.npz, .csv)")
     r.add_argument("--link", default=None, help="link (default: the robot's default link)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=_seed, default=0)
     r.add_argument("--quiet", "-q", action="store_true")
     return p
 
@@ -102,6 +103,19 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """A random seed: an integer >= 0 (argparse names the option in its message)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a non-negative integer seed, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(
+            f"expected a non-negative integer seed, got {text!r}")
+    return value
+
+
 def _nonnegative_float(text: str) -> float:
     try:
         value = float(text)
@@ -113,13 +127,20 @@ def _nonnegative_float(text: str) -> float:
 
 
 def _err(*parts: object) -> None:
-    print(*parts, file=sys.stderr, flush=True)
+    text = " ".join(map(str, parts))
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except UnicodeEncodeError:  # e.g. a file name that is not valid UTF-8 on a C locale
+        enc = getattr(sys.stderr, "encoding", None) or "ascii"
+        print(text.encode(enc, "backslashreplace").decode(enc), file=sys.stderr, flush=True)
 
 
 # --------------------------------------------------------------- commands
 def _resolve_data(name: str) -> Path:
     path = Path(name)
-    if path.exists():
+    # Only a bare name (no folder, no wildcard) can be a bundled dataset.
+    if path.exists() or path.is_absolute() or len(path.parts) != 1 \
+            or any(c in name for c in "*?[]") or name in (".", ".."):
         return path
     from .assets import asset_root
 
@@ -200,6 +221,9 @@ def _cmd_fit(args) -> int:
     for w in caught:
         if issubclass(w.category, ConvergenceWarning) or issubclass(w.category, UserWarning):
             _err(f"qgmm: warning: {w.message}")
+    if not all(np.all(np.isfinite(a)) for a in (model.weights_, model.means_,
+                                                 model.covariances_)):
+        raise UsageError(f"{path}: the fit produced non-finite parameters; nothing written")
     model.save(args.out)
     status = "interrupted" if state["stop"] else (
         "converged" if model.converged_ else "not converged")
@@ -268,6 +292,8 @@ def _cmd_sample(args) -> int:
 
     model = load(args.model)
     X, _ = model.sample(args.n, random_state=args.seed)
+    if not np.all(np.isfinite(X)):  # QGMM.sample checks this already; never write NaN
+        raise UsageError(f"{args.model}: sampling gave non-finite values; nothing written")
     out = Path(args.out)
     space = model.space
     pose_like = all(n in _POSE_VARIABLES and (
@@ -320,6 +346,10 @@ def _cmd_reachable(args) -> int:
     except KeyboardInterrupt:
         _err("qgmm: aborted; nothing written")
         return 130
+    for what, values in (("positions", data.positions), ("orientations", data.quaternions)):
+        if values is not None and not np.all(np.isfinite(values)):
+            raise UsageError(f"{path}: forward kinematics gave non-finite {what} (check the "
+                             "URDF's origins, axes and limits); nothing written")
     save_poses(args.out, data)
     print(f"wrote {args.out}: {len(data)} poses of {robot.name}:{link} "
           f"({time.perf_counter() - t0:.1f} s)")
@@ -348,6 +378,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("qgmm: interrupted")
         return 130
+    except MemoryError:
+        _err("qgmm: error: not enough memory (try a smaller N or fewer samples)")
+        return 2
+    except RecursionError:
+        _err("qgmm: error: input nested too deeply")
+        return 2
+    except Exception as exc:  # a bug in qgmm: one line, exit 2, traceback on request
+        if os.environ.get("QGMM_TRACEBACK"):
+            raise
+        message = " ".join(str(exc).split())
+        _err(f"qgmm: error: internal error ({type(exc).__name__}: {message}); please report "
+             "it (QGMM_TRACEBACK=1 shows the traceback)")
+        return 2
 
 
 if __name__ == "__main__":
