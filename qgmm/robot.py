@@ -34,8 +34,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
 from .data import PoseData
+from .ik import IKResult
 
-__all__ = ["Robot"]
+__all__ = ["IKResult", "Robot"]
 
 Array = NDArray[np.float64]
 PathLike = str | os.PathLike
@@ -129,6 +130,7 @@ class Robot:
         self._index = {n: i for i, n in enumerate(self.joint_names)}
         self.joint_limits = self._limits()
         self._chains: dict[str, _Chain] = {}
+        self._banks: dict[str, object] = {}
         self.default_link = self._default_link()
 
     # ------------------------------------------------------------ loading
@@ -280,22 +282,20 @@ class Robot:
                       f"actuated; it is held at its offset {off} (as yourdfpy does)", stacklevel=4)
         return -1, mult, off
 
-    def _check_q(self, q: ArrayLike) -> tuple[Array, bool]:
-        try:
-            q = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError("joint vectors must be numbers") from None
+    def _check_q(self, q: ArrayLike, name: str = "q") -> tuple[Array, bool]:
+        q = _float_array(q, name, "joint vectors")
         single = q.ndim == 1
         if single:
             q = q[None, :]
         n = self.n_joints
         if q.ndim != 2 or q.shape[1] != n:
-            raise ValueError(f"joint vectors must have shape (N, {n}) or ({n},) for "
+            raise ValueError(f"{name}: joint vectors must have shape (N, {n}) or ({n},) for "
                              f"{self.joint_names}, got {q.shape}")
         bad = ~np.isfinite(q)
         if bad.any():
             row, col = np.argwhere(bad)[0]
-            raise ValueError(f"joint vector {row}: {self.joint_names[col]} is {q[row, col]}")
+            raise ValueError(f"{name}: joint vector {row}: {self.joint_names[col]} is "
+                             f"{q[row, col]}")
         return q, single
 
     def fk(self, q: ArrayLike, link: str | None = None, chunk_size: int = DEFAULT_CHUNK_SIZE
@@ -413,6 +413,201 @@ class Robot:
         data.time = data.demo = None
         data.name = f"{self.name} reachable {link}"
         return data
+
+
+    # ---------------------------------------------------- inverse kinematics
+    def ik(self, positions: ArrayLike, quaternions: ArrayLike, link: str | None = None,
+           q0: ArrayLike | None = None, n_starts: int = 8,
+           random_state: int | np.random.Generator | None = None, *,
+           position_tol: float = 1e-6, angle_tol: float = 1e-4, max_iter: int = 100,
+           callback: Callable[[int, int], bool | None] | None = None,
+           chunk_size: int = 2048) -> IKResult:
+        """Batched inverse kinematics within the joint limits.
+
+        For each target pose, several starts are solved at once by damped
+        least squares (Levenberg-Marquardt, analytic Jacobian; see
+        :mod:`qgmm.ik`), vectorised over all targets and starts: ``q0`` (if
+        given), then the joint vectors of the stored reachable samples nearest
+        to the target in position and orientation (a seed bank of 4096 random
+        configurations per link, built once and cached), then uniform random
+        configurations. A start stuck in a local minimum begins again from a
+        random configuration within its ``max_iter`` budget. A target stops at
+        its first start within the tolerances; the ``q0`` start is given the
+        chance to finish too, and its solution is preferred (the solution
+        nearest ``q0`` for a redundant arm: continuity while dragging).
+
+        Parameters
+        ----------
+        positions : (M, 3) target positions in the root-link frame (metres),
+            or one ``(3,)``.
+        quaternions : (M, 4) target orientations, scalar first (normalised;
+            ``q`` and ``-q`` are the same target), or one ``(4,)``.
+        link : the link to place (default ``default_link``).
+        q0 : ``(n_joints,)`` or ``(M, n_joints)`` first start (e.g. the last
+            solution, for continuity); clipped into the joint limits.
+        n_starts : starts per target (>= 1). Of those not taken by ``q0``,
+            half (rounded up) come from the seed bank, the rest are random.
+        random_state : seed or ``numpy.random.Generator`` of the random starts.
+        position_tol : success tolerance in metres (default 1e-6).
+        angle_tol : success tolerance in degrees (default 1e-4).
+        max_iter : iterations per start (default 100).
+        callback : ``callback(done, total)`` after each chunk of targets;
+            returning ``True`` cancels: the targets solved so far are returned
+            (check ``len(result) < M``).
+        chunk_size : targets solved together (bounds memory).
+
+        Returns
+        -------
+        IKResult with ``q (M, n_joints)``, ``success (M,)``, ``position_error
+        (M,)`` in metres (``position_error_mm``), ``angle_error (M,)`` in
+        degrees and ``iterations (M,)``; for one target, ``(n_joints,)`` and
+        scalars.
+        """
+        from .ik import solve
+
+        link = self.default_link if link is None else _check_link_name(link)
+        chain = self._chain(link)
+        P, Qt, single = _check_targets(positions, quaternions)
+        M = P.shape[0]
+        n_starts = _positive_int(n_starts, "n_starts")
+        max_iter = _positive_int(max_iter, "max_iter")
+        chunk_size = _positive_int(chunk_size, "chunk_size")
+        pos_tol = _positive_float(position_tol, "position_tol")
+        ang_tol = np.radians(_positive_float(angle_tol, "angle_tol"))
+        rng = _check_rng(random_state, "random_state")
+        lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
+        start0 = None
+        if q0 is not None:
+            q0a, one = self._check_q(q0, "q0")
+            if not one and q0a.shape[0] != M:
+                raise ValueError(f"q0 must have shape ({self.n_joints},) or ({M}, "
+                                 f"{self.n_joints}) for {M} targets, got {q0a.shape}")
+            start0 = np.broadcast_to(np.clip(q0a, lo, hi), (M, self.n_joints))
+        n_free = n_starts - (start0 is not None)
+        n_bank = (n_free + 1) // 2
+        bank = self._seed_bank(link)
+        wrap = np.array([self.urdf.joint_map[n].type == "continuous" for n in self.joint_names],
+                        dtype=bool)
+        out_q = np.empty((M, self.n_joints))
+        out_ok = np.zeros(M, dtype=bool)
+        out_p, out_a = np.full(M, np.inf), np.full(M, np.inf)
+        out_it = np.zeros(M, dtype=np.int64)
+        done = 0
+        while done < M:
+            sl = slice(done, min(done + chunk_size, M))
+            m = sl.stop - sl.start
+            parts = []
+            if start0 is not None:
+                parts.append(np.array(start0[sl])[:, None, :])
+            if n_bank:
+                parts.append(bank.joints[bank.nearest(P[sl], Qt[sl], n_bank)])
+            n_rand = n_starts - sum(s.shape[1] for s in parts)
+            if n_rand:
+                parts.append(lo + (hi - lo) * rng.random((m, n_rand, self.n_joints)))
+            starts = np.concatenate(parts, axis=1)
+            res = solve(chain, self.joint_limits, wrap, P[sl], Qt[sl], starts,
+                        position_tol=pos_tol, angle_tol=ang_tol, max_iter=max_iter,
+                        length=bank.length, rng=rng, keep_first=start0 is not None)
+            out_q[sl], out_ok[sl], out_p[sl], out_a[sl], out_it[sl] = (
+                res.q, res.success, res.position_error, res.angle_error, res.iterations)
+            done = sl.stop
+            if callback is not None and callback(done, M) is True and done < M:
+                M = done
+                break
+        if single:
+            return IKResult(out_q[0], bool(out_ok[0]), float(out_p[0]), float(out_a[0]),
+                            int(out_it[0]))
+        return IKResult(out_q[:M], out_ok[:M], out_p[:M], out_a[:M], out_it[:M])
+
+    def _seed_bank(self, link: str, size: int = 4096):
+        """The cached :class:`qgmm.ik.SeedBank` of ``link`` (seeded, so deterministic)."""
+        from .ik import SeedBank, orientation_length
+
+        bank = self._banks.get(link)
+        if bank is None:
+            data = self.sample_reachable(size, link=link, rng=0)
+            bank = SeedBank(data.joints, data.positions, data.quaternions,
+                            orientation_length(data.positions))
+            self._banks[link] = bank
+        return bank
+
+
+# -------------------------------------------------------------- checks
+def _float_array(value, name: str, what: str) -> Array:
+    """``value`` as a float64 array, or a ValueError naming the argument."""
+    if value is None or isinstance(value, (str, bytes, dict, set)):
+        raise ValueError(f"{name}: expected {what} (an array of numbers), got "
+                         f"{type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # ragged nested sequences
+        raise ValueError(f"{name}: expected {what} (an array of numbers) with a regular "
+                         f"shape") from None
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number)
+                                   or arr.dtype == np.bool_):
+        raise ValueError(f"{name}: expected {what} (an array of numbers), got an array of "
+                         f"{arr.dtype}")
+    if np.iscomplexobj(arr):
+        raise ValueError(f"{name}: expected real {what}, got complex numbers")
+    return arr.astype(np.float64, copy=False)
+
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _positive_float(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _check_rng(value, name: str) -> np.random.Generator:
+    """A Generator from None, a non-negative integer seed, or a Generator."""
+    if value is None or isinstance(value, np.random.Generator):
+        return np.random.default_rng(value)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be None, a non-negative integer seed or a "
+                         f"numpy.random.Generator, got {value!r}")
+    return np.random.default_rng(int(value))
+
+
+def _check_link_name(link) -> str:
+    if not isinstance(link, str):
+        raise ValueError(f"link must be a link name (str), got {type(link).__name__}")
+    return link
+
+
+def _check_targets(positions, quaternions) -> tuple[Array, Array, bool]:
+    """Target positions (M, 3) and canonical unit quaternions (M, 4); single-target flag."""
+    P = _float_array(positions, "positions", "target positions")
+    Qt = _float_array(quaternions, "quaternions", "target quaternions")
+    single = P.ndim == 1 and Qt.ndim == 1
+    if single:
+        P, Qt = P[None], Qt[None]
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"positions must have shape (M, 3) or (3,), got {np.shape(positions)}")
+    if Qt.ndim != 2 or Qt.shape[1] != 4:
+        raise ValueError(f"quaternions must have shape (M, 4) or (4,), got "
+                         f"{np.shape(quaternions)}")
+    if P.shape[0] != Qt.shape[0]:
+        raise ValueError(f"{P.shape[0]} positions but {Qt.shape[0]} quaternions")
+    for arr, name in ((P, "positions"), (Qt, "quaternions")):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(f"{name}: row {row}, column {col} is {arr[row, col]}")
+    # scale by the largest component first, so that huge values do not overflow the norm
+    scale = np.abs(Qt).max(axis=1, keepdims=True)
+    zero = np.flatnonzero(scale[:, 0] == 0.0)
+    if zero.size:
+        raise ValueError(f"quaternions: row {zero[0]} is the zero quaternion")
+    Qt = Qt / scale
+    Qt = quat.canonical(Qt / np.linalg.norm(Qt, axis=1, keepdims=True))
+    return np.ascontiguousarray(P), np.ascontiguousarray(Qt), single
 
 
 # -------------------------------------------------------------- helpers
