@@ -23,7 +23,10 @@ the joint vector.
 from __future__ import annotations
 
 import os
+import struct
 import warnings
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -35,6 +38,14 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from .data import PoseData
 from .ik import IKResult
+from .urdf_files import (
+    MAX_ABS,
+    archive_mesh_handler,
+    check_cycles,
+    extract_archive,
+    pick_urdf,
+    read_urdf,
+)
 
 __all__ = ["IKResult", "Robot"]
 
@@ -92,14 +103,27 @@ class Robot:
       ``panda_hand_tcp`` for a Panda.
     """
 
-    def __init__(self, urdf, source: str = "<urdf>") -> None:
+    def __init__(self, urdf, source: str = "<urdf>",
+                 missing_meshes: Sequence[str] = (),
+                 unreadable_meshes: Sequence[str] = ()) -> None:
         self.urdf = urdf
         self.source = str(source)
+        #: mesh files named in the URDF that were not found (as written in the file)
+        self.missing_meshes: list[str] = list(missing_meshes)
+        #: mesh files that were found but could not be read
+        self.unreadable_meshes: list[str] = list(unreadable_meshes)
         robot = urdf.robot
         self.name = str(robot.name or Path(self.source).stem)
         self.link_names: list[str] = [link.name for link in robot.links]
         if not self.link_names:
             raise ValueError(f"{self.source}: the URDF has no links")
+        if len(set(self.link_names)) < len(self.link_names):
+            twice = sorted({n for n in self.link_names if self.link_names.count(n) > 1})
+            raise ValueError(f"{self.source}: links {twice} are defined more than once")
+        names = [j.name for j in robot.joints]
+        if len(set(names)) < len(names):
+            twice = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f"{self.source}: joints {twice} are defined more than once")
         links = set(self.link_names)
         self._parent: dict[str, object] = {}  # child link -> joint
         for j in robot.joints:
@@ -111,10 +135,10 @@ class Robot:
                 raise ValueError(f"{self.source}: link {j.child!r} is the child of two joints "
                                  f"({self._parent[j.child].name!r} and {j.name!r})")
             self._parent[j.child] = j
+            _check_joint(j, self.source)
+        check_cycles({c: (j.name, j.parent) for c, j in self._parent.items()}, self.source)
         roots = [n for n in self.link_names if n not in self._parent]
-        if not roots:
-            raise ValueError(f"{self.source}: the joints form a cycle (no root link)")
-        self.root_link = roots[0]
+        self.root_link = roots[0]  # a tree without cycles has a root
         if len(roots) > 1:
             warnings.warn(f"{self.source}: {len(roots)} root links {roots}; using "
                           f"{self.root_link!r} (links under the others have no pose)", stacklevel=3)
@@ -122,9 +146,6 @@ class Robot:
         if unsupported:
             warnings.warn(f"{self.source}: floating/planar joints {unsupported} are held at "
                           f"their origin and are not part of the joint vector", stacklevel=3)
-        for j in robot.joints:
-            if j.type not in (*_MOVABLE, "fixed", "floating", "planar"):
-                raise ValueError(f"{self.source}: joint {j.name!r} has unknown type {j.type!r}")
         self.joint_names: list[str] = [n for n in urdf.actuated_joint_names
                                        if urdf.joint_map[n].type in _MOVABLE]
         self._index = {n: i for i, n in enumerate(self.joint_names)}
@@ -136,37 +157,116 @@ class Robot:
     # ------------------------------------------------------------ loading
     @classmethod
     def from_urdf(cls, path: PathLike, load_meshes: bool = True,
-                  mesh_dir: PathLike | None = None) -> Robot:
-        """Load a URDF file with yourdfpy.
+                  mesh_dir: PathLike | None = None, urdf: str | None = None) -> Robot:
+        """Load a URDF file, or a ``.zip`` of a robot description (see :meth:`from_archive`).
 
         Parameters
         ----------
-        path : the ``.urdf`` file.
+        path : the ``.urdf`` file or a ``.zip`` archive.
         load_meshes : load the visual mesh files (for rendering). Mesh files
-            that cannot be found or read give a warning; kinematics never need
-            them.
+            that cannot be found or read give a warning and are listed in
+            ``missing_meshes`` / ``unreadable_meshes``; kinematics never need
+            them (:meth:`skeleton` gives a drawing without them).
         mesh_dir : where relative and ``package://`` mesh paths are looked up
             (default: the URDF's folder and its parents, as yourdfpy does).
-        """
-        import yourdfpy
+        urdf : for an archive, which ``.urdf`` member to load.
 
+        Raises ``ValueError`` naming the file (and line, joint or link) for a
+        missing or malformed description, ``OSError`` if it cannot be read.
+        """
+        if isinstance(path, (bytes, bytearray)):
+            return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+        if not isinstance(path, (str, os.PathLike)):
+            raise ValueError(f"path must be a file name (str or os.PathLike), got "
+                             f"{type(path).__name__}")
         path = Path(path)
         source = str(path)
         if not path.is_file():
             raise ValueError(f"{source}: no such file" if not path.exists()
                              else f"{source}: not a file")
-        mesh_dir = str(path.parent if mesh_dir is None else mesh_dir)
+        if path.suffix.lower() == ".zip" or zipfile.is_zipfile(path):
+            return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+        data = path.read_bytes()
+        if mesh_dir is not None and not isinstance(mesh_dir, (str, os.PathLike)):
+            raise ValueError(f"mesh_dir must be a folder name, got {type(mesh_dir).__name__}")
+        import yourdfpy
+
+        handler = partial(yourdfpy.filename_handler_magic,
+                          dir=str(path.parent if mesh_dir is None else mesh_dir))
+        return cls._build(data, source, handler, load_meshes)
+
+    @classmethod
+    def from_archive(cls, source: PathLike | bytes, urdf: str | None = None,
+                     load_meshes: bool = True) -> Robot:
+        """Load a robot from a ``.zip`` holding a URDF and its mesh folders.
+
+        The archive is extracted to a temporary folder (members outside the
+        archive, symbolic links, more than 20 000 members or 2 GiB are
+        refused), the meshes are loaded from it, and the folder is removed.
+        ``package://NAME/rest`` mesh paths resolve to ``D/rest`` for a folder
+        ``D`` of the archive named ``NAME`` (or with a ``package.xml`` named
+        ``NAME``), else to ``rest`` from the archive root or the URDF's
+        folders; nothing outside the archive is read.
+
+        Parameters
+        ----------
+        source : the archive's path, or its bytes (an upload).
+        urdf : which ``.urdf`` member to load (its path in the archive or
+            its file name); default: the only one, or the only shallowest one.
+        load_meshes : as in :meth:`from_urdf`.
+        """
+        import tempfile
+
+        if isinstance(source, (bytes, bytearray)):
+            label = "<archive>"
+        elif isinstance(source, (str, os.PathLike)):
+            label = str(source)
+            if not Path(source).is_file():
+                raise ValueError(f"{label}: no such file" if not Path(source).exists()
+                                 else f"{label}: not a file")
+        else:
+            raise ValueError(f"source must be a file name or the archive's bytes, got "
+                             f"{type(source).__name__}")
+        if urdf is not None and not isinstance(urdf, str):
+            raise ValueError(f"urdf must be the name of a .urdf member, got {type(urdf).__name__}")
+        with tempfile.TemporaryDirectory(prefix="qgmm-robot-") as tmp:
+            root = Path(tmp)
+            names = extract_archive(source, root, label)
+            rel = pick_urdf(names, urdf, label)
+            handler = archive_mesh_handler(root, rel, names)
+            return cls._build((root / rel).read_bytes(), f"{label}:{rel}", handler, load_meshes)
+
+    @classmethod
+    def _build(cls, data: bytes, source: str, handler: Callable[..., str],
+               load_meshes: bool) -> Robot:
+        """Validate URDF text, parse it with yourdfpy, load the meshes it can."""
+        import yourdfpy
+
+        root = read_urdf(data, source)
+        robot = yourdfpy.URDF._parse_robot(xml_element=root)
+        missing: list[str] = []
+        unreadable: list[str] = []
+        files = [v.geometry.mesh.filename for link in robot.links for v in link.visuals
+                 if v.geometry is not None and v.geometry.mesh is not None]
+        if load_meshes and files:
+            missing = [f for f in dict.fromkeys(files) if not os.path.isfile(handler(fname=f))]
+            if missing:
+                warnings.warn(f"{source}: {len(missing)} of {len(set(files))} mesh files not "
+                              f"found (first: {missing[0]}); kinematics are unaffected, those "
+                              f"links have no visual geometry (see Robot.missing_meshes)",
+                              stacklevel=3)
         try:
-            urdf = yourdfpy.URDF.load(source, build_scene_graph=True, load_meshes=False,
-                                      mesh_dir=mesh_dir)
-        except Exception as exc:  # yourdfpy/lxml raise many kinds
-            raise ValueError(f"{source}: not a readable URDF ({type(exc).__name__}: {exc})"
-                             ) from None
-        if urdf.robot is None or not urdf.robot.links:
-            raise ValueError(f"{source}: not a URDF robot description (no links)")
-        if load_meshes:
-            urdf = _with_meshes(urdf, yourdfpy, mesh_dir, source)
-        return cls(urdf, source)
+            if load_meshes and len(missing) < len(set(files)):
+                urdf, unreadable = _load_with_meshes(yourdfpy, robot, handler, files, missing,
+                                                     source)
+            else:
+                urdf = yourdfpy.URDF(robot=robot, build_scene_graph=True, load_meshes=False,
+                                     filename_handler=handler)
+        except (ValueError, KeyError, IndexError, TypeError, AttributeError) as exc:
+            # read_urdf checked what yourdfpy needs: this is a case it does not know yet
+            raise ValueError(f"{source}: yourdfpy cannot build this robot "
+                             f"({type(exc).__name__}: {exc})") from None
+        return cls(urdf, source, missing_meshes=missing, unreadable_meshes=unreadable)
 
     def _limits(self) -> Array:
         limits = np.empty((len(self.joint_names), 2))
@@ -698,32 +798,70 @@ def _soa_to_quaternions(R: Array) -> Array:
 _EYE3 = np.eye(3)
 
 
-def _with_meshes(urdf, yourdfpy, mesh_dir: str, source: str):
-    """Reload the parsed robot with its visual meshes; warn about missing files."""
-    handler = partial(yourdfpy.filename_handler_magic, dir=mesh_dir)
-    files = [v.geometry.mesh.filename for link in urdf.robot.links for v in link.visuals
-             if v.geometry is not None and v.geometry.mesh is not None]
-    if not files:
-        return urdf
+def _load_with_meshes(yourdfpy, robot, handler, files: list[str], missing: list[str],
+                      source: str):
+    """A yourdfpy URDF with the visual meshes that load; returns (urdf, unreadable files)."""
     import logging
 
     logger = logging.getLogger("yourdfpy")
     level = logger.level
-    logger.setLevel(logging.ERROR)  # we report missing files ourselves, once
+    logger.setLevel(logging.CRITICAL)  # we report missing files ourselves, once
     try:
-        missing = [f for f in files if not os.path.isfile(handler(fname=f))]
-        if missing:
-            warnings.warn(f"{source}: {len(missing)} of {len(files)} mesh files not found "
-                          f"(first: {missing[0]}); kinematics are unaffected, those links have "
-                          f"no visual geometry", stacklevel=3)
-        if len(missing) == len(files):
-            return urdf
         try:
-            return yourdfpy.URDF(robot=urdf.robot, build_scene_graph=True, load_meshes=True,
-                                 mesh_dir=mesh_dir)
-        except Exception as exc:  # trimesh raises many kinds for unreadable meshes
-            warnings.warn(f"{source}: could not load the meshes ({type(exc).__name__}: {exc}); "
-                          f"kinematics are unaffected", stacklevel=3)
-            return urdf
+            return yourdfpy.URDF(robot=robot, build_scene_graph=True, load_meshes=True,
+                                 filename_handler=handler), []
+        except _MESH_ERRORS:
+            pass
+        # some mesh file is damaged: find which, and load the robot without them
+        import trimesh
+
+        unreadable = []
+        for f in dict.fromkeys(files):
+            if f in missing:
+                continue
+            try:
+                trimesh.load(handler(fname=f), force="scene")
+            except _MESH_ERRORS as exc:
+                unreadable.append(f)
+                warnings.warn(f"{source}: mesh {f} cannot be read ({type(exc).__name__}: "
+                              f"{exc}); that link has no visual geometry", stacklevel=4)
+        skip = set(unreadable)
+
+        def without_bad(fname: str) -> str:
+            return "" if fname in skip else handler(fname=fname)
+
+        return yourdfpy.URDF(robot=robot, build_scene_graph=True, load_meshes=True,
+                             filename_handler=without_bad), unreadable
     finally:
         logger.setLevel(level)
+
+
+# what trimesh's loaders raise for damaged or unsupported mesh files (external data)
+_MESH_ERRORS = (ValueError, TypeError, KeyError, IndexError, AttributeError, OSError, EOFError,
+                NotImplementedError, RuntimeError, UnicodeDecodeError, struct.error, zlib.error)
+
+
+def _check_joint(j, source: str) -> None:
+    """Finite origin, a 3-vector axis, finite mimic terms (for URDF objects built elsewhere)."""
+    if j.type not in (*_MOVABLE, "fixed", "floating", "planar"):
+        raise ValueError(f"{source}: joint {j.name!r} has unknown type {j.type!r}")
+    if j.origin is not None:
+        origin = np.asarray(j.origin, dtype=np.float64)
+        if origin.shape != (4, 4) or not np.all(np.isfinite(origin)) \
+                or np.abs(origin).max() > MAX_ABS:
+            raise ValueError(f"{source}: joint {j.name!r} has a non-finite or malformed origin")
+    if j.type in _MOVABLE:
+        axis = np.asarray((1.0, 0.0, 0.0) if j.axis is None else j.axis, dtype=np.float64)
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.abs(axis).max() > MAX_ABS:
+            raise ValueError(f"{source}: joint {j.name!r} has axis {axis.tolist()}; expected 3 "
+                             f"finite numbers within ±{MAX_ABS:g}")
+        if not np.linalg.norm(axis) > 0.0:
+            raise ValueError(f"{source}: joint {j.name!r} has the zero axis; expected a "
+                             f"non-zero vector")
+    if j.mimic is not None:
+        for what in ("multiplier", "offset"):
+            value = getattr(j.mimic, what)
+            if value is not None and not (np.isfinite(float(value))
+                                          and abs(float(value)) <= MAX_ABS):
+                raise ValueError(f"{source}: joint {j.name!r} has mimic {what} {value}; "
+                                 f"expected a finite number within ±{MAX_ABS:g}")
