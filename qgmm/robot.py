@@ -22,6 +22,7 @@ the joint vector.
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 import warnings
@@ -152,6 +153,7 @@ class Robot:
         self.joint_limits = self._limits()
         self._chains: dict[str, _Chain] = {}
         self._banks: dict[str, object] = {}
+        self._single: dict[str, tuple] = {}
         self.default_link = self._default_link()
 
     # ------------------------------------------------------------ loading
@@ -391,9 +393,8 @@ class Robot:
         if q.ndim != 2 or q.shape[1] != n:
             raise ValueError(f"{name}: joint vectors must have shape (N, {n}) or ({n},) for "
                              f"{self.joint_names}, got {q.shape}")
-        bad = ~np.isfinite(q)
-        if bad.any():
-            row, col = np.argwhere(bad)[0]
+        if not np.isfinite(q).all():
+            row, col = np.argwhere(~np.isfinite(q))[0]
             raise ValueError(f"{name}: joint vector {row}: {self.joint_names[col]} is "
                              f"{q[row, col]}")
         return q, single
@@ -414,21 +415,35 @@ class Robot:
         the link frame in the root-link frame; ``(3,)`` and ``(4,)`` for one
         joint vector. Joint limits are not enforced.
         """
+        chunk = _positive_int(chunk_size, "chunk_size")
+        link = self.default_link if link is None else _check_link_name(link)
         q, single = self._check_q(q)
-        chain = self._chain(self.default_link if link is None else link)
+        chain = self._chain(link)
+        if single:  # one configuration: scalar arithmetic, no per-call array set-up
+            plan = self._single.get(link)
+            if plan is None:
+                plan = self._single[link] = _single_plan(chain)
+            p, r = _fk_one(plan, q[0].tolist())
+            if not all(map(math.isfinite, p + r)):
+                raise ValueError(_overflow(self.joint_names, q))
+            return np.array(p), np.array(r)
         N = q.shape[0]
         pos, rot = np.empty((N, 3)), np.empty((N, 4))
-        step = max(1, int(chunk_size))
-        for start in range(0, N, step):
-            R, t = _evaluate(chain, q[start:start + step])
-            pos[start:start + step] = t.T
-            rot[start:start + step] = _soa_to_quaternions(R)
-        return (pos[0], rot[0]) if single else (pos, rot)
+        for start in range(0, N, chunk):
+            R, t = _evaluate(chain, q[start:start + chunk])
+            pos[start:start + chunk] = t.T
+            rot[start:start + chunk] = _soa_to_quaternions(R)
+        if not (np.isfinite(pos).all() and np.isfinite(rot).all()):
+            raise ValueError(_overflow(self.joint_names, q))
+        return pos, rot
 
     def fk_matrices(self, q: ArrayLike, link: str | None = None) -> Array:
         """Homogeneous transforms ``(N, 4, 4)`` (or ``(4, 4)`` for one vector) of ``link``."""
+        link = self.default_link if link is None else _check_link_name(link)
         q, single = self._check_q(q)
-        R, t = _evaluate(self._chain(self.default_link if link is None else link), q)
+        R, t = _evaluate(self._chain(link), q)
+        if not (np.isfinite(R).all() and np.isfinite(t).all()):
+            raise ValueError(_overflow(self.joint_names, q))
         T = np.zeros((q.shape[0], 4, 4))
         T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = np.moveaxis(R, 2, 0), t.T, 1.0
         return T[0] if single else T
@@ -453,7 +468,7 @@ class Robot:
         """``(n, n_joints)`` joint vectors drawn uniformly within ``joint_limits``."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n must be a non-negative integer, got {n!r}")
-        rng = np.random.default_rng(rng)
+        rng = _check_rng(rng, "rng")
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
         return lo + (hi - lo) * rng.random((int(n), self.n_joints))
 
@@ -490,7 +505,7 @@ class Robot:
         n = int(n)
         link = self.default_link if link is None else link
         chain = self._chain(link)
-        rng = np.random.default_rng(rng)
+        rng = _check_rng(rng, "rng")
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
         joints = np.empty((n, self.n_joints))
         pos, rot = np.empty((n, 3)), np.empty((n, 4))
@@ -765,6 +780,84 @@ def _evaluate(chain: _Chain, q: Array) -> tuple[Array, Array]:
         if not np.array_equal(s.after_R, _EYE3):
             R = np.einsum("ijn,jk->ikn", R, s.after_R)
     return R, t
+
+
+def _overflow(names: list[str], q: Array) -> str:
+    big = np.unravel_index(np.argmax(np.abs(q)), q.shape)
+    return (f"forward kinematics overflowed (non-finite poses): joint values are too large "
+            f"(largest: {names[big[1]]} = {q[big]:g} in joint vector {big[0]})")
+
+
+def _single_plan(chain: _Chain) -> tuple:
+    """The chain as Python floats, for :func:`_fk_one`."""
+    steps = []
+    for s in chain.steps:
+        aR = None if np.array_equal(s.after_R, _EYE3) else tuple(s.after_R.ravel().tolist())
+        at = tuple(s.after_t.tolist()) if np.any(s.after_t != 0.0) else None
+        steps.append((s.kind == "revolute", s.index, float(s.multiplier), float(s.offset),
+                      tuple(s.axis.tolist()), aR, at))
+    return tuple(chain.first_R.ravel().tolist()), tuple(chain.first_t.tolist()), tuple(steps)
+
+
+def _fk_one(plan: tuple, q: list[float]) -> tuple[tuple, tuple]:
+    """Position and canonical quaternion of one joint vector, in scalar arithmetic.
+
+    The same motions as :func:`_evaluate` (``R <- R Rz(x)`` for revolute
+    steps, ``t <- t + x R a`` for prismatic ones, then the constants).
+    """
+    from math import cos, sin
+
+    first_R, first_t, steps = plan
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = first_R
+    t0, t1, t2 = first_t
+    for revolute, index, mult, off, axis, aR, at in steps:
+        x = q[index] * mult + off
+        if revolute:
+            c, s = cos(x), sin(x)
+            r00, r01 = c * r00 + s * r01, c * r01 - s * r00
+            r10, r11 = c * r10 + s * r11, c * r11 - s * r10
+            r20, r21 = c * r20 + s * r21, c * r21 - s * r20
+        else:
+            a0, a1, a2 = axis
+            t0 += x * (r00 * a0 + r01 * a1 + r02 * a2)
+            t1 += x * (r10 * a0 + r11 * a1 + r12 * a2)
+            t2 += x * (r20 * a0 + r21 * a1 + r22 * a2)
+        if at is not None:
+            a0, a1, a2 = at
+            t0 += r00 * a0 + r01 * a1 + r02 * a2
+            t1 += r10 * a0 + r11 * a1 + r12 * a2
+            t2 += r20 * a0 + r21 * a1 + r22 * a2
+        if aR is not None:
+            b00, b01, b02, b10, b11, b12, b20, b21, b22 = aR
+            r00, r01, r02 = (r00 * b00 + r01 * b10 + r02 * b20, r00 * b01 + r01 * b11 + r02 * b21,
+                             r00 * b02 + r01 * b12 + r02 * b22)
+            r10, r11, r12 = (r10 * b00 + r11 * b10 + r12 * b20, r10 * b01 + r11 * b11 + r12 * b21,
+                             r10 * b02 + r11 * b12 + r12 * b22)
+            r20, r21, r22 = (r20 * b00 + r21 * b10 + r22 * b20, r20 * b01 + r21 * b11 + r22 * b21,
+                             r20 * b02 + r21 * b12 + r22 * b22)
+    return (t0, t1, t2), _matrix_to_quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+
+
+def _matrix_to_quaternion(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple:
+    """Shepperd's method on one matrix (as :func:`_soa_to_quaternions`), canonical."""
+    from math import sqrt
+
+    d = (1.0 + r00 + r11 + r22, 1.0 + r00 - r11 - r22, 1.0 - r00 + r11 - r22,
+         1.0 - r00 - r11 + r22)
+    k = max(range(4), key=d.__getitem__)
+    if k == 0:
+        row = (d[0], r21 - r12, r02 - r20, r10 - r01)
+    elif k == 1:
+        row = (r21 - r12, d[1], r01 + r10, r02 + r20)
+    elif k == 2:
+        row = (r02 - r20, r01 + r10, d[2], r12 + r21)
+    else:
+        row = (r10 - r01, r02 + r20, r12 + r21, d[3])
+    n = sqrt(row[0] * row[0] + row[1] * row[1] + row[2] * row[2] + row[3] * row[3])
+    w, x, y, z = row[0] / n, row[1] / n, row[2] / n, row[3] / n
+    if w < 0.0 or (w == 0.0 and (x < 0.0 or (x == 0.0 and (y < 0.0 or (y == 0.0 and z < 0.0))))):
+        w, x, y, z = -w, -x, -y, -z
+    return w, x, y, z
 
 
 def _soa_to_quaternions(R: Array) -> Array:

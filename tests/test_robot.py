@@ -197,7 +197,8 @@ def test_fk_shapes_and_errors(synthetic):
     assert np.all(quat[:, 0] >= 0)
     p1, q1 = robot.fk(q[2])
     assert p1.shape == (3,) and q1.shape == (4,)
-    assert np.array_equal(p1, p[2]) and np.array_equal(q1, quat[2])
+    # one vector takes the scalar fast path: the same result to rounding
+    assert np.abs(p1 - p[2]).max() < 1e-15 and np.abs(q1 - quat[2]).max() < 1e-15
     # chunking does not change the result
     p_small, q_small = robot.fk(q, chunk_size=2)
     assert np.array_equal(p_small, p) and np.array_equal(q_small, quat)
