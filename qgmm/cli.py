@@ -28,8 +28,6 @@ import numpy as np
 
 __all__ = ["main"]
 
-_POSE_VARIABLES = {"time": 1, "position": 3, "orientation": "quaternion"}
-
 
 class UsageError(Exception):
     """A problem with the command line or its files: one line, exit status 2."""
@@ -133,18 +131,14 @@ def _resolve_data(name: str) -> Path:
 
 
 def _space_from(arg: str | None, data):
-    from .space import Space
+    from .data import pose_space
 
     if arg is None:
         return data.space()
-    names = [n.strip() for n in arg.split(",") if n.strip()]
-    unknown = [n for n in names if n not in _POSE_VARIABLES]
-    if not names or unknown:
-        raise UsageError(f"--space: expected names among {', '.join(_POSE_VARIABLES)}, "
-                         f"got {arg!r}")
-    if len(set(names)) != len(names):
-        raise UsageError(f"--space: a variable is repeated in {arg!r}")
-    return Space(**{n: _POSE_VARIABLES[n] for n in names})
+    try:
+        return pose_space(arg)
+    except ValueError as exc:
+        raise UsageError(f"--space: {exc}") from None
 
 
 def _cmd_fit(args) -> int:
@@ -263,17 +257,14 @@ def _summary(model, source: str) -> str:
 
 
 def _cmd_sample(args) -> int:
-    from .data import PoseData, save_poses
+    from .data import PoseData, is_pose_space, save_poses
     from .io import load
 
     model = load(args.model)
     X, _ = model.sample(args.n, random_state=args.seed)
     out = Path(args.out)
     space = model.space
-    pose_like = all(n in _POSE_VARIABLES and (
-        ("quaternion" if space.is_quaternion(n) else space.dim(n)) == _POSE_VARIABLES[n])
-        for n in space.names) and any(n in ("position", "orientation") for n in space.names)
-    if pose_like:
+    if is_pose_space(space):
         save_poses(out, PoseData.from_array(X, space, name=out.stem))
     elif out.suffix.lower() == ".csv":
         _write_generic_csv(out, X, space)

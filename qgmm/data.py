@@ -47,9 +47,10 @@ import os
 import re
 import warnings
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import IO, Any
 
 import numpy as np
@@ -58,11 +59,62 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from .space import Space
 
-__all__ = ["PoseData", "load_poses", "save_poses", "FORMATS"]
+__all__ = ["PoseData", "load_poses", "save_poses", "FORMATS", "POSE_VARIABLES", "pose_space",
+           "is_pose_space"]
 
 Array = NDArray[np.float64]
 PathLike = str | os.PathLike
 FORMATS = ("csv", "tum", "npz")
+
+#: The pose vocabulary: each pose variable's name and its :class:`~qgmm.space.Space`
+#: kind (dimension, or ``"quaternion"``), in the canonical column order.
+POSE_VARIABLES: Mapping[str, int | str] = MappingProxyType(
+    {"time": 1, "position": 3, "orientation": "quaternion"})
+#: The PoseData field holding each pose variable.
+_FIELD_OF = MappingProxyType({"time": "time", "position": "positions",
+                              "orientation": "quaternions"})
+_ARRAY_FIELDS = ("positions", "quaternions", "time", "demo", "joints")
+
+
+def pose_space(names: Iterable[str] | None = None) -> Space:
+    """The :class:`Space` of the pose variables ``names``, in the order given.
+
+    Parameters
+    ----------
+    names : names among ``"time"`` (dimension 1), ``"position"`` (3) and
+        ``"orientation"`` (a unit quaternion); default all three, in that order.
+        A comma-separated string (``"time,orientation"``) is accepted too.
+
+    Raises ``ValueError`` for an unknown or repeated name, or no names.
+    """
+    if names is None:
+        names = list(POSE_VARIABLES)
+    elif isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    else:
+        names = list(names)
+    unknown = [n for n in names if not isinstance(n, str) or n not in POSE_VARIABLES]
+    if not names or unknown:
+        raise ValueError(f"expected names among {', '.join(POSE_VARIABLES)} (pose variables), "
+                         f"got {names!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a pose variable is repeated in {names!r}")
+    return Space(**{n: POSE_VARIABLES[n] for n in names})
+
+
+def is_pose_space(space: Space) -> bool:
+    """Whether every variable of ``space`` is a pose variable of the right kind, with a
+    position or an orientation among them (so that it converts to a :class:`PoseData`)."""
+    if not isinstance(space, Space):
+        return False
+    for n in space.names:
+        if n not in POSE_VARIABLES:
+            return False
+        kind = "quaternion" if space.is_quaternion(n) else space.dim(n)
+        if kind != POSE_VARIABLES[n]:
+            return False
+    return any(n in ("position", "orientation") for n in space.names)
+
 
 _POSITION_SETS = (("x", "y", "z"), ("px", "py", "pz"), ("tx", "ty", "tz"))
 _QUATERNION_COLUMNS = ("qw", "qx", "qy", "qz")
@@ -86,11 +138,17 @@ class PoseData:
         canonical (``w >= 0``) on construction.
     time : (N,) array or None.
     demo : (N,) integer array or None.
-    joints : (N, n_joints) array or None.
+    joints : (N, n_joints) array or None: the joint vectors (radians or metres)
+        that produced each pose, e.g. for reachable-space samples.
     name : a label (the file stem for loaded data).
+    time_origin : absolute time, in seconds, of ``time == 0`` (for instance
+        the first whole second of a file's UNIX time stamps), so that ``time``
+        keeps full precision as small relative seconds; ``0.0`` when ``time``
+        is absolute already. Absolute time is ``time_origin + time``.
 
     Raises ``ValueError`` for wrong shapes, mismatched lengths, non-finite
-    values, zero quaternions or non-integer demo labels.
+    values, zero quaternions or non-integer demo labels. :meth:`create` is the
+    same constructor with error messages naming a source (file, lines, columns).
     """
 
     positions: Array | None = None
@@ -99,10 +157,39 @@ class PoseData:
     demo: NDArray[np.int64] | None = None
     joints: Array | None = None
     name: str = ""
+    time_origin: float = 0.0
 
     def __post_init__(self) -> None:
-        self.name = str(self.name)
         _finish(self, lambda row: f"row {row}", "PoseData")
+
+    @classmethod
+    def create(cls, *, positions: ArrayLike | None = None, quaternions: ArrayLike | None = None,
+               time: ArrayLike | None = None, demo: ArrayLike | None = None,
+               joints: ArrayLike | None = None, name: str = "", time_origin: float = 0.0,
+               source: str = "PoseData", row_label: Callable[[int], str] | None = None,
+               columns: Mapping[str, Sequence[str]] | None = None,
+               copy: bool = True) -> PoseData:
+        """The validating constructor, with errors that name where the arrays came from.
+
+        Same checks as ``PoseData(...)``; loaders use it to name the file and line.
+
+        Parameters
+        ----------
+        positions, quaternions, time, demo, joints, name, time_origin : as for
+            the class.
+        source : what the arrays are (a file name), first in every error message.
+        row_label : maps a row index to its place, e.g. ``lambda i: f"line {i + 2}"``
+            (default ``"row i"``).
+        columns : column names on disk per field (``{"positions": ["x", "y", "z"]}``)
+            for messages about a bad value.
+        copy : ``False`` keeps float64 arrays as given (no copy) when they need no
+            conversion; the caller must then not modify them.
+        """
+        data = object.__new__(cls)
+        data.positions, data.quaternions, data.time = positions, quaternions, time
+        data.demo, data.joints, data.name, data.time_origin = demo, joints, name, time_origin
+        _finish(data, row_label or (lambda row: f"row {row}"), source, columns, copy=copy)
+        return data
 
     # ------------------------------------------------------------- basics
     def __len__(self) -> int:
@@ -129,15 +216,9 @@ class PoseData:
     # --------------------------------------------------------- conversion
     def space(self) -> Space:
         """The ``Space`` of what this data has: ``time=1`` (if any), ``position=3``
-        (if any), ``orientation="quaternion"`` (if any), in that order."""
-        spec: dict[str, int | str] = {}
-        if self.time is not None:
-            spec["time"] = 1
-        if self.positions is not None:
-            spec["position"] = 3
-        if self.quaternions is not None:
-            spec["orientation"] = "quaternion"
-        return Space(**spec)
+        (if any), ``orientation="quaternion"`` (if any), in that order
+        (:data:`POSE_VARIABLES`)."""
+        return pose_space([v for v, f in _FIELD_OF.items() if getattr(self, f) is not None])
 
     def to_array(self, space: Space | None = None) -> Array:
         """``(N, space.ambient_dim)`` array with the columns of ``space`` (default :meth:`space`).
@@ -173,53 +254,79 @@ class PoseData:
         ``space`` variables must be among ``time`` (1), ``position`` (3) and
         ``orientation`` (quaternion).
         """
+        if not isinstance(space, Space):
+            raise ValueError(f"from_array: space must be a qgmm.Space, got "
+                             f"{type(space).__name__}")
         space.validate(X, what=name or "X")  # shapes, finite values, non-zero quaternions
         X = np.asarray(X, dtype=np.float64)
         X = X[None, :] if X.ndim == 1 else X
         parts: dict[str, Any] = {}
-        keys = {"time": ("time", 1), "position": ("positions", 3),
-                "orientation": ("quaternions", "quaternion")}
         for var, block in space.split(X).items():
-            if var not in keys:
+            if var not in POSE_VARIABLES:
                 raise ValueError(f"variable {var!r} is not pose data; expected variables among "
-                                 f"{list(keys)}")
-            key, kind = keys[var]
+                                 f"{list(POSE_VARIABLES)}")
+            key, kind = _FIELD_OF[var], POSE_VARIABLES[var]
             want = "quaternion" if space.is_quaternion(var) else space.dim(var)
             if want != kind:
                 raise ValueError(f"variable {var!r} must be {kind!r} for pose data, got {want!r}")
             parts[key] = block[:, 0] if key == "time" else block
-        return cls(**parts, demo=demo, name=name)
+        return cls.create(**parts, demo=demo, name=name, source=name or "X")
 
     def subset(self, index: ArrayLike | slice) -> PoseData:
         """The rows ``index`` (integer indices, a boolean mask or a slice) as a new PoseData."""
+        n = len(self)
         if not isinstance(index, slice):
-            index = np.asarray(index)
-            if index.dtype == bool and index.shape != (len(self),):
-                raise ValueError(f"boolean index has shape {index.shape}, expected ({len(self)},)")
+            try:
+                index = np.asarray(index)
+            except (TypeError, ValueError):
+                raise ValueError("subset: index must be integers, a boolean mask or a slice"
+                                 ) from None
+            if index.dtype == bool:
+                if index.shape != (n,):
+                    raise ValueError(f"subset: boolean index has shape {index.shape}, "
+                                     f"expected ({n},)")
+            elif index.dtype.kind in "iu" and index.ndim == 1:
+                bad = np.flatnonzero((index >= n) | (index < -n))
+                if bad.size:
+                    raise ValueError(f"subset: index {index[bad[0]].item()} is out of range for "
+                                     f"{n} rows")
+            elif not (index.ndim == 1 and index.size == 0):
+                raise ValueError(f"subset: index must be a 1-D array of integers, a boolean "
+                                 f"mask or a slice, got dtype {index.dtype} and shape "
+                                 f"{index.shape}")
+            else:
+                index = index.astype(np.intp)
         out = {}
-        for key in ("positions", "quaternions", "time", "demo", "joints"):
+        for key in _ARRAY_FIELDS:
             arr = getattr(self, key)
             out[key] = None if arr is None else arr[index]
-        return PoseData(**out, name=self.name)
+        return PoseData.create(**out, name=self.name, time_origin=self.time_origin,
+                               source=self._label())
 
     def _variable(self, var: str) -> tuple[Array | None, int | str]:
-        if var == "time":
-            return self.time, 1
-        if var == "position":
-            return self.positions, 3
-        if var == "orientation":
-            return self.quaternions, "quaternion"
-        raise ValueError(f"{self._label()}: unknown pose variable {var!r}; pose data has "
-                         f"'time', 'position' and 'orientation'")
+        if var not in POSE_VARIABLES:
+            raise ValueError(f"{self._label()}: unknown pose variable {var!r}; pose data has "
+                             f"{', '.join(map(repr, POSE_VARIABLES))}")
+        return getattr(self, _FIELD_OF[var]), POSE_VARIABLES[var]
 
     def _label(self) -> str:
         return f"pose data {self.name!r}" if self.name else "pose data"
 
 
 def _finish(data: PoseData, where: Callable[[int], str], source: str,
-            columns: dict[str, Sequence[str]] | None = None) -> None:
+            columns: Mapping[str, Sequence[str]] | None = None, copy: bool = True) -> None:
     """Convert and check the arrays of ``data`` in place; errors name ``source`` and rows."""
     columns = columns or {}
+    if not isinstance(data.name, str):
+        data.name = str(data.name)
+    try:
+        origin = float(data.time_origin)
+    except (TypeError, ValueError):
+        raise ValueError(f"{source}: time_origin must be a number of seconds, got "
+                         f"{data.time_origin!r}") from None
+    if not np.isfinite(origin):
+        raise ValueError(f"{source}: time_origin is {origin}, expected a finite number of seconds")
+    data.time_origin = origin
     if data.positions is None and data.quaternions is None:
         raise ValueError(f"{source}: no positions and no orientations; expected columns x, y, z "
                          f"and/or qw, qx, qy, qz")
@@ -230,7 +337,7 @@ def _finish(data: PoseData, where: Callable[[int], str], source: str,
         if value is None:
             continue
         try:
-            arr = np.array(value, dtype=np.float64)
+            arr = np.array(value, dtype=np.float64, copy=True if copy else None)
         except (TypeError, ValueError):
             raise ValueError(f"{source}: {key} is not a numeric array") from None
         if width is None:
@@ -245,6 +352,8 @@ def _finish(data: PoseData, where: Callable[[int], str], source: str,
             raise ValueError(f"{source}: {key} must have shape (N, {width}), got {arr.shape}")
         if n is None:
             n, first = arr.shape[0], key
+            if n == 0:
+                raise ValueError(f"{source}: no rows (pose data needs at least one pose)")
         elif arr.shape[0] != n:
             raise ValueError(f"{source}: mismatched lengths: {first} has {n} rows, "
                              f"{key} has {arr.shape[0]}")
@@ -568,12 +677,8 @@ def _from_table(table: Array, layout: dict[str, list[int]], names: list[str], so
         block = table[:, idx]
         parts[key] = block[:, 0] if key in ("time", "demo") else block
         columns[key] = [names[i] for i in idx]
-    data = PoseData.__new__(PoseData)
-    for key in ("positions", "quaternions", "time", "demo", "joints"):
-        setattr(data, key, parts.get(key))
-    data.name = name
-    _finish(data, where, source, columns)
-    return data
+    return PoseData.create(**parts, name=name, source=source, row_label=where, columns=columns,
+                           copy=False)
 
 
 _TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
@@ -637,12 +742,8 @@ def _load_npz(file: Path | IO[bytes], source: str, name: str) -> PoseData:
     for key, arr in parts.items():
         if arr.dtype.kind not in "fiub":
             raise ValueError(f"{source}: array {key!r} has dtype {arr.dtype}, expected numbers")
-    data = PoseData.__new__(PoseData)
-    for key in ("positions", "quaternions", "time", "demo", "joints"):
-        setattr(data, key, parts.get(key))
-    data.name = name
-    _finish(data, lambda row: f"array row {row}", source)
-    return data
+    return PoseData.create(**parts, name=name, source=source,
+                           row_label=lambda row: f"array row {row}", copy=False)
 
 
 # ------------------------------------------------------------------ saving
@@ -661,7 +762,8 @@ def save_poses(path: PathLike, data: PoseData) -> None:
     if ext == ".npz":
         arrays = {k: getattr(data, k) for k in ("positions", "quaternions", "time", "demo",
                                                  "joints") if getattr(data, k) is not None}
-        np.savez_compressed(path, **arrays, name=np.array(data.name))
+        np.savez_compressed(path, **arrays, name=np.array(data.name),
+                            time_origin=np.array(data.time_origin))
         return
     if ext == ".tum":
         if data.time is None or data.positions is None or data.quaternions is None:

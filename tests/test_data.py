@@ -292,3 +292,51 @@ def test_large_csv_round_trips(tmp_path):
     save_poses(tmp_path / "big.csv", data)
     back = load_poses(tmp_path / "big.csv")  # the vectorised path (speed: benchmarks/)
     assert_same(data, back)
+
+
+# ----------------------------------------- trusted constructor, vocabulary
+def test_create_validates_and_names_the_source():
+    q = Q.random(3, np.random.default_rng(0))
+    data = PoseData.create(quaternions=q, joints=np.zeros((3, 7)), source="arm.npz")
+    assert data.joints.shape == (3, 7) and data.time_origin == 0.0
+    with pytest.raises(ValueError, match=r"arm\.npz.*joints.*\(N, n_joints\)"):
+        PoseData.create(quaternions=q, joints=np.zeros(3), source="arm.npz")
+    with pytest.raises(ValueError, match=r"arm\.npz, line 7: column 'qx'"):
+        bad = q.copy()
+        bad[1, 1] = np.nan
+        PoseData.create(quaternions=bad, source="arm.npz", row_label=lambda i: f"line {i + 6}",
+                        columns={"quaternions": ["qw", "qx", "qy", "qz"]})
+    with pytest.raises(ValueError, match="mismatched lengths"):
+        PoseData.create(quaternions=q, joints=np.zeros((4, 7)))
+    with pytest.raises(ValueError, match="time_origin"):
+        PoseData.create(quaternions=q, time_origin=np.inf)
+    # copy=False keeps float64 arrays without a copy
+    joints = np.zeros((3, 2))
+    assert PoseData.create(quaternions=q, joints=joints, copy=False).joints is joints
+    assert PoseData.create(quaternions=q, joints=joints).joints is not joints
+
+
+def test_joints_kept_by_subset_and_slicing():
+    data = make_data(n=20)
+    part = data.subset(slice(2, 9, 3))
+    assert np.array_equal(part.joints, data.joints[2:9:3])
+    mask = np.arange(20) % 2 == 0
+    assert np.array_equal(data.subset(mask).joints, data.joints[mask])
+
+
+def test_pose_vocabulary():
+    from qgmm.data import POSE_VARIABLES, is_pose_space, pose_space
+
+    assert dict(POSE_VARIABLES) == {"time": 1, "position": 3, "orientation": "quaternion"}
+    assert pose_space() == Space(time=1, position=3, orientation="quaternion")
+    assert pose_space(["orientation", "time"]) == Space(orientation="quaternion", time=1)
+    assert pose_space("position, orientation") == Space(position=3, orientation="quaternion")
+    for bad in (["speed"], [], ["time", "time"], [3]):
+        with pytest.raises(ValueError):
+            pose_space(bad)
+    assert is_pose_space(Space(time=1, orientation="quaternion"))
+    assert not is_pose_space(Space(time=1))
+    assert not is_pose_space(Space(position=2))
+    assert not is_pose_space(Space(position=3, speed=1))
+    with pytest.raises(TypeError):
+        POSE_VARIABLES["time"] = 2  # read only
