@@ -248,6 +248,9 @@ class QGMM:
         self
         """
         self._check_params()
+        from . import distributed  # imports nothing of dask's: only looks whether X is one
+        if distributed.is_dask_array(X):
+            return distributed.fit(self, X, sample_weight, callback, init_labels)
         X = self._validate(X)
         N, K = X.shape[0], self.n_components
         if N < K:
