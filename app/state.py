@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from qgmm import QGMM, gaussian
+from qgmm import QGMM
 from qgmm.space import Space
 
 from .sources import Dataset, space_for
@@ -125,19 +125,9 @@ def display_subset(n: int, max_points: int, seed: int = 1) -> NDArray[np.intp]:
 def model_from_params(space: Space, covariance_type: str, weights, means, covariances,
                       template: QGMM | None = None) -> QGMM:
     """A fitted ``QGMM`` from raw parameters (an EM iteration's), for drawing while the fit
-    runs: ``QGMM.from_parameters`` (raises ``ValueError`` on bad arrays)."""
-    reg = template.reg_covar if template is not None else 1e-6
-    build = getattr(QGMM, "from_parameters", None)
-    if build is not None:
-        return build(space, weights, means, covariances, covariance_type=covariance_type,
-                     reg_covar=reg)
-    model = QGMM(space, len(weights), covariance_type=covariance_type, reg_covar=reg)
-    model.weights_ = np.asarray(weights, dtype=float)
-    model.means_ = np.asarray(means, dtype=float)
-    model.covariances_ = np.asarray(covariances, dtype=float)
-    model.precisions_cholesky_ = gaussian.precision_cholesky(model.covariances_, covariance_type)
-    model._conditioners = {}
-    return model
+    runs (``QGMM.from_parameters``; raises ``ValueError`` on bad arrays)."""
+    return QGMM.from_parameters(space, weights, means, covariances, covariance_type,
+                                reg_covar=template.reg_covar if template else 1e-6)
 
 
 def default_variables(available: tuple[str, ...]) -> tuple[str, ...]:

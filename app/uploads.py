@@ -3,23 +3,18 @@ upload into a :class:`~app.sources.Dataset` or a :class:`~app.sources.RobotSourc
 
 Accepted: a pose file (anything ``qgmm.data.load_poses`` reads, by its name's suffix), a URDF,
 or a ``.zip`` of a robot description (one URDF plus its mesh folders; ``package://NAME/...``
-mesh paths are resolved against the archive). Every problem is a ``ValueError`` that starts
+mesh paths are resolved against the archive by ``qgmm.robot.Robot.from_archive``). Every problem is a ``ValueError`` that starts
 with the file's name; the app turns it into a "Could not load data" notification.
 """
 
 from __future__ import annotations
 
-import io
-import re
 import tempfile
-import zipfile
-from pathlib import Path, PurePosixPath
+import warnings
+from pathlib import Path
 
 from .sources import Dataset, RobotSource, load_pose_bytes, load_robot
 
-#: Largest archive accepted (bytes, uncompressed), against zip bombs.
-MAX_ARCHIVE_BYTES = 512 * 2**20
-_PACKAGE = re.compile(r"package://([^/\"']+)/([^\"']+)")
 
 
 def is_urdf(name: str, content: bytes | None = None) -> bool:
@@ -38,74 +33,31 @@ def is_zip(name: str, content: bytes) -> bool:
 
 def read_upload(name: str, content: bytes, folder: Path | None = None,
                 robot_samples: int = 20000) -> Dataset | RobotSource:
-    """Open an upload. ``folder`` receives the files a robot needs (default: a new temporary
+    """Open an upload. ``folder`` receives a copy of a robot upload (default: a new temporary
     folder; the app passes one it deletes at exit). Raises ``ValueError`` naming the file."""
     if not isinstance(content, (bytes, bytearray)):
         raise ValueError(f"{name}: expected the file's bytes, got {type(content).__name__}")
     content = bytes(content)
     if not content:
         raise ValueError(f"{name}: the file is empty")
-    if is_zip(name, content) or is_urdf(name, content):
-        folder = Path(tempfile.mkdtemp(prefix="qgmm-app-")) if folder is None else Path(folder)
-        target = Path(tempfile.mkdtemp(prefix="upload-", dir=folder))
-        if is_zip(name, content):
-            path = _unpack_robot(name, content, target)
-        else:
-            path = target / (Path(name).name or "robot.urdf")
-            path.write_bytes(content)
-        try:
-            robot = load_robot(path)
-        except (ValueError, OSError) as exc:
-            raise ValueError(f"{name}: {str(exc).replace(str(path), path.name)}") from None
-        return RobotSource(robot, path, robot.default_link, int(robot_samples))
-    return load_pose_bytes(name, content)
-
-
-def _unpack_robot(name: str, content: bytes, target: Path) -> Path:
-    """Extract a robot archive into ``target`` and return the path of a URDF whose
-    ``package://`` mesh paths point into the archive."""
+    if not (is_zip(name, content) or is_urdf(name, content)):
+        return load_pose_bytes(name, content)
+    folder = Path(tempfile.mkdtemp(prefix="qgmm-app-")) if folder is None else Path(folder)
+    path = Path(tempfile.mkdtemp(prefix="upload-", dir=folder)) / (Path(name).name or "robot")
+    path.write_bytes(content)
     try:
-        archive = zipfile.ZipFile(io.BytesIO(content))
-    except zipfile.BadZipFile:
-        raise ValueError(f"{name}: not a readable .zip archive") from None
-    with archive:
-        infos = [i for i in archive.infolist() if not i.is_dir()]
-        if sum(i.file_size for i in infos) > MAX_ARCHIVE_BYTES:
-            raise ValueError(f"{name}: the archive unpacks to more than "
-                             f"{MAX_ARCHIVE_BYTES // 2**20} MB")
-        for info in infos:
-            rel = PurePosixPath(info.filename)
-            if rel.is_absolute() or ".." in rel.parts:
-                raise ValueError(f"{name}: unsafe path {info.filename!r} in the archive")
-        urdfs = sorted(i.filename for i in infos if i.filename.lower().endswith(".urdf")
-                       and not PurePosixPath(i.filename).name.startswith("."))
-        if not urdfs:
-            raise ValueError(f"{name}: the archive holds no .urdf file")
-        if len(urdfs) > 1:
-            raise ValueError(f"{name}: the archive holds {len(urdfs)} URDF files "
-                             f"({', '.join(urdfs[:5])}); upload an archive with one")
-        try:
-            archive.extractall(target)
-        except (zipfile.BadZipFile, OSError, RuntimeError) as exc:
-            raise ValueError(f"{name}: cannot unpack the archive ({exc})") from None
-    urdf = target / urdfs[0]
-    files = [p.relative_to(target).as_posix() for p in target.rglob("*") if p.is_file()]
-    text = urdf.read_text(encoding="utf-8", errors="replace")
-    resolved = _PACKAGE.sub(lambda m: _resolve(m, files, target), text)
-    if resolved != text:
-        urdf.write_text(resolved, encoding="utf-8")
-    return urdf
+        if is_zip(name, content):  # package:// mesh paths resolve inside the archive
+            from qgmm.robot import Robot
 
-
-def _resolve(match: re.Match, files: list[str], root: Path) -> str:
-    """``package://NAME/REST`` -> the archive file ``.../NAME/REST`` (or ``.../REST``), as an
-    absolute path; unchanged when the archive has no such file."""
-    package, rest = match.group(1), match.group(2)
-    for wanted in (f"{package}/{rest}", rest):
-        hits = [f for f in files if f == wanted or f.endswith("/" + wanted)]
-        if hits:
-            return str(root / min(hits, key=len))
-    return match.group(0)
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*mesh files not found")
+                robot = Robot.from_archive(content)
+        else:
+            robot = load_robot(path)
+    except (ValueError, OSError) as exc:
+        text = str(exc).replace(str(path), path.name).replace("<archive>", path.name)
+        raise ValueError(text if text.startswith(path.name) else f"{name}: {text}") from None
+    return RobotSource(robot, path, robot.default_link, int(robot_samples))
 
 
 def missing_meshes(robot) -> list[str]:
