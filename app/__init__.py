@@ -1,10 +1,12 @@
 """The qgmm browser app (viser): load poses or a robot, fit a QGMM live, inspect it, query it.
 
-Start it with ``qgmm-app`` or ``python -m app`` (see ``docs/app.md``). Layout:
-``sources`` (data in), ``state`` (settings, data, model), ``fitting`` (the
-background worker), ``drawing`` and ``query`` (what to draw, as arrays) are
-plain Python; ``scene`` and ``panels`` talk to viser; ``controller`` wires
-them together; ``__main__`` parses arguments and starts the server.
+Start it with ``qgmm-app`` or ``python -m app`` (see ``docs/app.md``). Installed, this
+package is ``qgmm_app``. Layout: ``sources`` and ``uploads`` (data in), ``state`` (settings,
+data, model), ``fitting`` (the background worker), ``drawing``, ``query``, ``modes``,
+``readouts`` and ``component_table`` (what to draw and say, as arrays and text) are plain
+Python; ``scene`` and ``robot_view`` draw with viser; ``tabs/`` holds one module per panel
+tab; ``controller.App`` keeps the server, state, worker, scene and status line;
+``__main__`` parses arguments and starts the server.
 """
 
 import os
@@ -15,16 +17,26 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .blas import limit_blas_threads
 
-__all__ = ["create_app", "limit_blas_threads"]
+__all__ = ["create_app", "limit_blas_threads", "quiet_server"]
 
 
 def create_app(host: str = "127.0.0.1", port: int = 0, **settings):
     """Start a viser server and an app on it (for scripts and tests); returns
     ``(server, app)``. Keyword arguments go to :class:`app.state.FitSettings`."""
-    import viser
-
     from .controller import App
     from .state import FitSettings
 
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    server = quiet_server(host=host, port=port)
     return server, App(server, FitSettings(**settings))
+
+
+def quiet_server(host: str = "127.0.0.1", port: int = 0):
+    """A ``viser.ViserServer`` without its start-up banner (it prints the URL even with
+    ``verbose=False``; the app prints the one URL to open itself)."""
+    import contextlib
+    import io
+
+    import viser
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        return viser.ViserServer(host=host, port=port, verbose=False)

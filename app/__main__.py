@@ -16,7 +16,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads; see app/blas.py
 
 from . import sources  # noqa: E402
-from .state import DEFAULT_FIT_SAMPLES, FitSettings  # noqa: E402
+from .state import DEFAULT_FIT_SAMPLES, MAX_COMPONENTS, FitSettings  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -36,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=20000,
                    help="reachable-space samples for a robot (default 20000)")
     p.add_argument("--model", type=Path, help="open a model file exported by the app or qgmm")
-    p.add_argument("--components", type=int, default=8, help="initial K, 1..50 (default 8)")
+    p.add_argument("--components", type=int, default=8,
+                   help=f"initial K, 1..{MAX_COMPONENTS} (default 8)")
     p.add_argument("--fit-samples", type=int, default=DEFAULT_FIT_SAMPLES,
                    help=f"fit larger data on a random subset of this size "
                         f"(default {DEFAULT_FIT_SAMPLES})")
@@ -54,8 +55,8 @@ def _fail(message: str) -> None:
 def prepare(args: argparse.Namespace) -> dict:
     """Check the arguments and read the files; returns keyword arguments of ``App.start``.
     Raises ``SystemExit(2)`` with a one-line message on any problem."""
-    if not 1 <= args.components <= 50:
-        _fail(f"--components must be between 1 and 50, got {args.components}")
+    if not 1 <= args.components <= MAX_COMPONENTS:
+        _fail(f"--components must be between 1 and {MAX_COMPONENTS}, got {args.components}")
     if args.samples < 10:
         _fail(f"--samples must be at least 10, got {args.samples}")
     if args.fit_samples < 10:
@@ -104,12 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     start = prepare(args)
 
-    import viser
-
+    from . import quiet_server
     from .controller import App
 
     try:
-        server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        server = quiet_server(host=args.host, port=args.port)
     except OSError as exc:
         _fail(f"cannot serve on {args.host}:{args.port} ({exc.strerror or exc})")
     settings = FitSettings(n_components=args.components, max_fit_samples=args.fit_samples)

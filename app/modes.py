@@ -2,9 +2,8 @@
 its significant, distinct modes, and a warning when the single blended answer (GMR's mean)
 does not represent it. Plain Python, no viser.
 
-The conditional mixture comes from ``QGMM.condition(inputs, output)`` when the library has it
-(weights = the components' responsibilities for the inputs, per-component conditional means
-and covariances); otherwise from one regression per component, which gives the same thing.
+The conditional mixture is ``QGMM.condition(inputs, output)``: weights are the components'
+responsibilities for the inputs, with per-component conditional means and covariances.
 """
 
 from __future__ import annotations
@@ -52,27 +51,13 @@ class Modes:
 
 def conditional_mixture(model: QGMM, inputs: dict, outputs: tuple[str, ...]
                         ) -> tuple[Array, Array, Array, object]:
-    """``(weights (K,), means (K, a_out), covariances (K, t_out, t_out), out_space)`` of the
-    outputs given one query ``inputs``."""
-    condition = getattr(model, "condition", None)
-    if condition is not None:
-        cond = condition(inputs, output=list(outputs))
-        cov = cond.covariances_
-        if cond.covariance_type == "diag":
-            cov = np.stack([np.diag(c) for c in cov])
-        return cond.weights_, cond.means_, cov, cond.space
-    from .state import model_from_params
-
-    pred = model.regress(inputs, output=list(outputs))
-    weights = np.asarray(pred.responsibilities, float)
-    means, covs = [], []
-    for k in range(model.n_components):
-        one = model_from_params(model.space, model.covariance_type, np.ones(1),
-                                model.means_[k:k + 1], model.covariances_[k:k + 1], model)
-        r = one.regress(inputs, output=list(outputs))
-        means.append(np.asarray(r.mean, float).reshape(-1))
-        covs.append(np.asarray(r.covariance, float))
-    return weights, np.array(means), np.array(covs), model.space.subspace(list(outputs))
+    """``(weights (K,), means (K, a_out), full covariances (K, t_out, t_out), out_space)`` of
+    the outputs given one query ``inputs`` (``QGMM.condition``)."""
+    cond = model.condition(inputs, output=list(outputs))
+    cov = cond.covariances_
+    if cond.covariance_type == "diag":
+        cov = np.stack([np.diag(c) for c in cov])
+    return cond.weights_, cond.means_, cov, cond.space
 
 
 def conditional_modes(model: QGMM, inputs: dict, outputs: tuple[str, ...]) -> Modes | None:

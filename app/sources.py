@@ -129,10 +129,10 @@ def check_model_space(space: Space) -> None:
 
 def from_poses(poses: Any, source: str = "file") -> Dataset:
     """A :class:`Dataset` from a ``qgmm.data.PoseData``. Time is shown relative to its first
-    sample: ``time_origin`` is the absolute time of t = 0 (``PoseData.time_origin`` when the
-    data has one, else the first stamp when the stamps look absolute, above 1e6 s)."""
+    sample: ``time_origin`` is the absolute time of t = 0 (``PoseData.time_origin`` when it is
+    set, i.e. not 0; else the first stamp when the stamps look absolute, above 1e6 s)."""
     time = getattr(poses, "time", None)
-    origin = getattr(poses, "time_origin", None)
+    origin = float(getattr(poses, "time_origin", 0.0) or 0.0) or None  # 0: none stored
     if time is not None and origin is None:
         time = np.asarray(time, dtype=np.float64)
         if time.size and np.nanmin(np.abs(time)) > ABSOLUTE_TIME:

@@ -3,8 +3,9 @@ upload into a :class:`~app.sources.Dataset` or a :class:`~app.sources.RobotSourc
 
 Accepted: a pose file (anything ``qgmm.data.load_poses`` reads, by its name's suffix), a URDF,
 or a ``.zip`` of a robot description (one URDF plus its mesh folders; ``package://NAME/...``
-mesh paths are resolved against the archive by ``qgmm.robot.Robot.from_archive``). Every problem is a ``ValueError`` that starts
-with the file's name; the app turns it into a "Could not load data" notification.
+mesh paths are resolved against the archive by ``qgmm.robot.Robot.from_archive``). Every
+problem is a ``ValueError`` that starts with the file's name; the app turns it into a "Could
+not load data" notification.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import warnings
 from pathlib import Path
 
 from .sources import Dataset, RobotSource, load_pose_bytes, load_robot
-
 
 
 def is_urdf(name: str, content: bytes | None = None) -> bool:
