@@ -196,7 +196,7 @@ class SceneView:
         drawn at the same place stays visible)."""
         with self.lock:
             return self.scene.add_transform_controls(
-                "/query/gizmo", scale=max(0.2 * self.extent.size, 0.02),
+                "/query/gizmo", scale=max(0.12 * self.extent.size, 0.02),
                 disable_rotations=kind == "translate",
                 disable_axes=kind == "rotate", disable_sliders=kind == "rotate",
                 depth_test=False, line_width=2.0, opacity=0.8,
@@ -218,7 +218,7 @@ class SceneView:
             pos = np.asarray(result.draw_position, float)
             color = (255, 60, 60) if result.outside else (250, 190, 0)
             if result.draw_wxyz is not None:
-                a = drawing.axes_instances(pos, result.draw_wxyz, length, 0.045 * length)
+                a = drawing.axes_instances(pos, result.draw_wxyz, length, 0.07 * length)
                 self.scene.add_batched_meshes_simple(
                     "/query/result", drawing.CYLINDER_V, drawing.CYLINDER_F,
                     batched_wxyzs=a["wxyzs"], batched_positions=a["positions"],

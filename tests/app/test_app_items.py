@@ -3,14 +3,13 @@
 
 import numpy as np
 import pytest
+from tinybot_files import urdf_bytes, zip_bytes
 
 from app import create_app
 from app.sources import SYNTHETIC_NAME, from_poses
 from app.tabs import DataTab, ModelTab, QueryTab, ViewTab
 from app.uploads import read_upload
 from qgmm.data import PoseData
-
-from tinybot_files import urdf_bytes, zip_bytes
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,8 @@ URDF = """<?xml version="1.0"?>
     <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="1"/>
   </joint>
   <joint name="j2" type="revolute"><parent link="arm"/><child link="tool"/>
-    <origin xyz="0.4 0 0"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
+    <origin xyz="0.4 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
   </joint>
 </robot>
 """

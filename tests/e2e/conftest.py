@@ -52,20 +52,6 @@ def artifacts() -> Path:
     return ARTIFACTS
 
 
-@pytest.fixture()
-def app_server():
-    """A fresh app on a free port with the small synthetic helix, fitted (K = 4)."""
-    from app import create_app
-    from app.sources import SYNTHETIC_NAME
-
-    server, app = create_app(port=0, n_components=4)
-    app.start(choice=SYNTHETIC_NAME)
-    assert app.worker.idle(30), "the first fit did not finish"
-    yield server, app
-    app.close()
-    server.stop()
-
-
 def open_page(browser, server, timeout: float = 20_000):
     """A new page on the app, connected (canvas present, no "Connecting...")."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
@@ -86,4 +72,30 @@ def input_by_label(page, label: str):
 
 
 def tab(page, name: str) -> None:
-    page.get_by_role("tab", name=name).click()
+    """Open a panel tab (forced when a toast over the tab strip intercepts the click)."""
+    target = page.get_by_role("tab", name=name)
+    try:
+        target.click(timeout=10_000)
+    except Exception:  # noqa: BLE001 - playwright's TimeoutError: something covers the tab
+        target.click(force=True)
+
+
+def close_toasts(page) -> None:
+    """Close viser's 'Software WebGL rendering detected' toast (harmless under SwiftShader)."""
+    for button in page.locator(".mantine-Notification-root button").all():
+        try:
+            button.click(timeout=1000, force=True)
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+
+def wait_for(predicate, timeout: float = 20.0, what: str = "condition") -> None:
+    """Poll ``predicate`` until it is true (app state changes arrive asynchronously)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")

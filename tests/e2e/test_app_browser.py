@@ -1,8 +1,8 @@
 """End-to-end: the app in a real headless Chromium (Debian's), driven by Playwright.
 
-Each test starts its own app on a free port (the small synthetic helix, K = 4),
-opens the page and checks effects in the page *and* in the app's state.
-Screenshots go to test-artifacts/.
+One app per module (the small synthetic helix, K = 4) and one page; tests run in file order
+and each leaves the app as it found it (K = 4, Auto refit on). They check effects in the page
+*and* in the app's state. Screenshots go to test-artifacts/.
 """
 
 from __future__ import annotations
@@ -14,80 +14,119 @@ import numpy as np
 import pytest
 
 import qgmm
-from app.tabs import ModelTab, QueryTab
+from app.tabs import DataTab, ModelTab, QueryTab
+from app.tabs.plots import BIC_RGB
 from qgmm import quaternion
 
-from .conftest import input_by_label, open_page, tab
+from .conftest import close_toasts, input_by_label, open_page, tab, wait_for
 
 pytestmark = pytest.mark.browser
 
 
-def _wait_for(predicate, timeout: float = 20.0, what: str = "condition") -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+@pytest.fixture(scope="module")
+def app_server():
+    from app import create_app
+    from app.sources import SYNTHETIC_NAME
+
+    server, app = create_app(port=0, n_components=4)
+    app.start(choice=SYNTHETIC_NAME)
+    assert app.worker.idle(30), "the first fit did not finish"
+    yield server, app
+    app.close()
+    server.stop()
 
 
-def _close_toasts(page) -> None:
-    """Close viser's 'Software WebGL rendering detected' toast (harmless under SwiftShader)."""
-    for button in page.locator(".mantine-Notification-root button").all():
-        try:
-            button.click(timeout=1000, force=True)
-        except Exception:  # noqa: BLE001 - already gone
-            pass
-
-
-def test_page_connects_and_shows_the_panels(browser, app_server, artifacts):
-    server, app = app_server
+@pytest.fixture(scope="module")
+def page(browser, app_server):
+    server, _ = app_server
     page = open_page(browser, server)
-    body = page.locator("body")
+    close_toasts(page)
+    yield page
+    page.context.close()
+
+
+def _body(page) -> str:
+    return page.locator("body").inner_text()
+
+
+def test_page_connects_and_shows_the_panels(page, app_server, artifacts):
     for name in ("Data", "Model", "View", "Query", "Export"):
         assert page.get_by_role("tab", name=name).is_visible()
     page.get_by_text("Upload data").wait_for()
-    assert "K = 4" in body.inner_text() and "log-likelihood" in body.inner_text()
+    assert "K = 4" in _body(page) and "log-likelihood" in _body(page)
     tab(page, "Model")
     for label in ("Components", "Covariance", "Regularisation", "Max iterations", "Restarts",
                   "Auto refit"):
         assert page.locator(f"label:text-is('{label}')").first.is_visible(), label
-    for button in ("Fit", "Stop", "Select K by BIC"):
+    for button in ("Fit", "Continue", "Stop", "Select K by BIC"):
         assert page.get_by_role("button", name=button).is_visible(), button
-    assert page.locator(".uplot").count() >= 1
+    assert page.get_by_role("button", name="Stop").is_disabled()  # nothing runs
     tab(page, "View")
-    for label in ("Data points", "Data frames", "Mean frames", "2σ ellipsoids",
-                  "Orientation uncertainty"):
+    for label in ("Data points", "Data frames", "Mean frames", "1σ ellipsoids",
+                  "Orientation uncertainty", "Highlight component"):
         assert page.locator(f"label:text-is('{label}')").first.is_visible(), label
+    assert page.locator("table.qgmm-components tr").count() == 5
     tab(page, "Export")
     for button in ("Export model", "Import model", "Export query", "Export data"):
         assert page.get_by_role("button", name=button).is_visible(), button
     tab(page, "Query")
     page.get_by_text("Quaternion [w, x, y, z]").wait_for()
-    _close_toasts(page)
-    time.sleep(1.0)
+    assert "Roll, pitch, yaw" in _body(page) and "Axis-angle" in _body(page)
     page.screenshot(path=str(artifacts / "app-query.png"))
-    page.context.close()
 
 
-def test_components_and_fit_update_the_status(browser, app_server, artifacts):
-    server, app = app_server
-    page = open_page(browser, server)
+def test_components_and_fit_update_the_status(page, app_server, artifacts):
+    _, app = app_server
     tab(page, "Model")
     page.locator("label:text-is('Auto refit')").first.click()  # off: only "Fit" fits
-    _wait_for(lambda: app.tab(ModelTab).auto.value is False, what="auto refit off")
+    wait_for(lambda: app.tab(ModelTab).auto.value is False, what="auto refit off")
     box = input_by_label(page, "Components")
     box.fill("6")
     box.press("Enter")
-    _wait_for(lambda: app.state.settings.n_components == 6, what="Components = 6")
+    wait_for(lambda: app.state.settings.n_components == 6, what="Components = 6")
     assert app.state.model.n_components == 4  # no refit without "Fit"
     page.get_by_role("button", name="Fit").click()
     page.wait_for_function("() => document.body.innerText.includes('K = 6 ·')", timeout=30_000)
-    assert app.state.model.n_components == 6
-    assert re.search(r"K = 6 · \d+ iterations · log-likelihood", page.locator("body").inner_text())
-    _close_toasts(page)
+    assert re.search(r"K = 6 · \d+ iterations · log-likelihood", _body(page))
     page.screenshot(path=str(artifacts / "app-model.png"))
-    page.context.close()
+    page.locator("label:text-is('Auto refit')").first.click()
+    wait_for(lambda: app.tab(ModelTab).auto.value is True, what="auto refit on")
+    box.fill("4")
+    box.press("Enter")
+    page.wait_for_function("() => document.body.innerText.includes('K = 4 ·')", timeout=30_000)
+
+
+def _pixels_like(png: bytes, rgb: str, tol: int = 40) -> int:
+    from io import BytesIO
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
+    want = np.array([int(rgb[i:i + 2], 16) for i in (1, 3, 5)])
+    return int(np.sum(np.abs(img - want).sum(axis=-1) < tol))
+
+
+def test_bic_selection_draws_its_curve_and_goes_past_the_range(page, app_server, artifacts):
+    """Item 1: the BIC plot has drawn pixels of its curve; item 3: a range whose top is the
+    best K is extended, and the page says so."""
+    _, app = app_server
+    model_tab = app.tab(ModelTab)
+    model_tab.k_range.value = (1, 3)  # the helix's BIC still falls at K = 3
+    tab(page, "Model")
+    page.get_by_role("button", name="Select K by BIC").click()
+    page.get_by_text("the search went on").wait_for(timeout=60_000)
+    assert app.worker.idle(60)
+    ks = [k for k, _ in app.state.selection]
+    assert ks[:3] == [1, 2, 3] and len(ks) > 3
+    plot = page.locator(".uplot").nth(1)
+    plot.scroll_into_view_if_needed()
+    time.sleep(0.5)
+    png = plot.screenshot(path=str(artifacts / "app-bic.png"))
+    assert _pixels_like(png, BIC_RGB) > 50, "the BIC curve drew no pixels"
+    best = app.state.model.n_components
+    assert best == min(app.state.selection, key=lambda s: s[1])[0]
+    app.tab(ModelTab).components.value = 4  # back to K = 4 (auto refit)
+    assert app.worker.idle(30) and app.state.model.n_components == 4
 
 
 def _project(camera, point, width: int, height: int) -> np.ndarray:
@@ -98,24 +137,22 @@ def _project(camera, point, width: int, height: int) -> np.ndarray:
     return np.array([width / 2 + f * p[0] / p[2], height / 2 + f * p[1] / p[2]])
 
 
-def test_dragging_the_gizmo_changes_the_regressed_orientation(browser, app_server, artifacts):
+def test_dragging_the_gizmo_changes_the_regressed_orientation(page, app_server, artifacts):
     server, app = app_server
-    page = open_page(browser, server)
+    query = app.tab(QueryTab)
     tab(page, "Query")
     page.get_by_text("Quaternion [w, x, y, z]").wait_for()
-    _close_toasts(page)
     time.sleep(0.5)
-    page.screenshot(path=str(artifacts / "app-gizmo-before.png"))
-    before = app.tab(QueryTab).last
+    before = query.last
     start = np.array(app.state.query.position)
     client = next(iter(server.get_clients().values()))
-    scale = float(app.tab(QueryTab)._gizmo.scale)
+    scale = float(query._gizmo.scale)
     view = page.viewport_size
     moved = False
     for fraction in (0.6, 0.45, 0.75, 0.3, 0.9):  # points along the gizmo's z arrow
         cam = client.camera
         centre = _project(cam, start, view["width"], view["height"])
-        axis = quaternion.to_matrix(np.asarray(app.tab(QueryTab)._gizmo.wxyz, dtype=float))[:, 2]
+        axis = quaternion.to_matrix(np.asarray(query._gizmo.wxyz, dtype=float))[:, 2]
         on_arrow = _project(cam, start + fraction * scale * axis, view["width"], view["height"])
         up = (on_arrow - centre) / max(np.linalg.norm(on_arrow - centre), 1e-9)
         page.mouse.move(*on_arrow)
@@ -126,57 +163,109 @@ def test_dragging_the_gizmo_changes_the_regressed_orientation(browser, app_serve
         time.sleep(0.3)
         if not np.allclose(app.state.query.position, start):
             moved = True
-            print(f"gizmo moved by a drag at {fraction} of its z arrow")
             break
     page.screenshot(path=str(artifacts / "app-gizmo-after.png"))
     assert moved, "no gizmo drag reached the app"
     moved_by = np.asarray(app.state.query.position) - start
     assert moved_by[2] > 0 and np.allclose(moved_by[:2], 0.0, atol=1e-6)  # up its z arrow
-    _wait_for(lambda: app.tab(QueryTab).last is not before, what="a new query")
-    after = app.tab(QueryTab).last
+    wait_for(lambda: query.last is not before, what="a new query")
+    after = query.last
     assert not np.allclose(after.mean["orientation"], before.mean["orientation"])
     shown = "[" + ", ".join(f"{x:.3f}" for x in after.mean["orientation"]) + "]"
     page.wait_for_function(f"() => document.body.innerText.includes('{shown}')")
-    page.context.close()
 
 
-def test_export_model_downloads_a_loadable_file(browser, app_server, tmp_path):
+def _changed(a: np.ndarray, b: np.ndarray) -> int:
+    return int(np.sum(np.abs(a.astype(int) - b.astype(int)).sum(axis=-1) > 30))
+
+
+def test_the_answer_is_the_most_prominent_glyph(page, app_server, artifacts):
+    """Item 6: hiding the regressed frame changes more pixels than hiding one mean frame
+    (on average), and it has a label."""
     server, app = app_server
-    page = open_page(browser, server)
+    client = next(iter(server.get_clients().values()))
+    scene = server.scene
+    answer = [scene.get_handle_by_name(n) for n in ("/query/result", "/query/marker")]
+    means = [scene.get_handle_by_name(n) for n in ("/model/means", "/model/markers")]
+    assert scene.get_handle_by_name("/query/label") is not None
+    assert all(h is not None for h in answer + means)
+    render = lambda: client.get_render(360, 640)  # noqa: E731
+    full = render()
+    for h in answer:
+        h.visible = False
+    no_answer = render()
+    for h in answer:
+        h.visible = True
+    for h in means:
+        h.visible = False
+    no_means = render()
+    for h in means:
+        h.visible = True
+    K = app.state.model.n_components
+    a, m = _changed(full, no_answer), _changed(full, no_means)
+    print(f"answer {a} px, all {K} means {m} px")
+    assert a > 2 * m / K, (a, m)
+
+
+def test_a_multimodal_answer_lists_its_modes_and_warns(page, app_server, tmp_path):
+    """Item 9: two orientations at every position: the readout warns and lists two modes, the
+    scene draws them."""
+    _, app = app_server
+    from qgmm.data import PoseData, save_poses
+
+    rng = np.random.default_rng(0)
+    n = 1200
+    P = rng.uniform(-0.2, 0.2, size=(n, 3))
+    base = np.array([[1.0, 0, 0, 0], [np.cos(np.pi / 3), 0, 0, np.sin(np.pi / 3)]])
+    Q = quaternion.exp_map(base[rng.integers(0, 2, n)], 0.03 * rng.normal(size=(n, 3)))
+    save_poses(tmp_path / "two.csv", PoseData(positions=P, quaternions=Q, name="two"))
+    app.upload_data("two.csv", (tmp_path / "two.csv").read_bytes())
+    assert app.worker.idle(60)
+    tab(page, "Query")
+    page.get_by_text("not representative").wait_for(timeout=20_000)
+    result = app.tab(QueryTab).last
+    assert result.modes is not None and len(result.modes.weights) >= 2
+    assert result.modes.weights[1] > 0.2
+    assert "Modes (weight, orientation, 1σ)" in _body(page)
+    assert app.server.scene.get_handle_by_name("/query/modes") is not None
+
+
+def test_export_model_downloads_a_loadable_file(page, app_server, tmp_path):
+    _, app = app_server
     tab(page, "Export")
     with page.expect_download(timeout=20_000) as info:
         page.get_by_role("button", name="Export model").click()
     path = tmp_path / info.value.suggested_filename
     info.value.save_as(path)
     model = qgmm.load(path)
-    assert model.n_components == app.state.model.n_components == 4
+    assert model.n_components == app.state.model.n_components
     np.testing.assert_allclose(model.means_, app.state.model.means_)
-    page.context.close()
 
 
-def test_bad_upload_shows_an_error_and_keeps_the_model(browser, app_server, tmp_path,
-                                                       artifacts):
+def test_bad_upload_and_dataset_switch_with_two_tabs(page, browser, app_server, tmp_path,
+                                                     artifacts):
     server, app = app_server
     data, model = app.state.data, app.state.model
-    page = open_page(browser, server)
     other = open_page(browser, server)  # a second tab stays consistent and error-free
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y,z,qw,qx,qy,qz\n0.1,0.2,0.3,1,0,0\n", encoding="utf-8")
+    tab(page, "Data")
     with page.expect_file_chooser(timeout=10_000) as chooser:
         page.get_by_role("button", name="Upload data").click()
     chooser.value.set_files(str(bad))
     page.get_by_text("Could not load data").wait_for(timeout=20_000)
-    assert "bad.csv" in page.locator("body").inner_text()
+    assert "bad.csv" in _body(page)
     assert app.state.data is data and app.state.model is model
-    assert "K = 4" in page.locator("body").inner_text()
     page.screenshot(path=str(artifacts / "app-bad-upload.png"))
-    # the other tab shows the same model, no error, and follows a change made in the first
-    assert "Could not load data" not in other.locator("body").inner_text()
-    tab(page, "Model")
-    box = input_by_label(page, "Components")
-    box.fill("5")
-    box.press("Enter")
-    other.wait_for_function("() => document.body.innerText.includes('K = 5 ·')",
-                            timeout=30_000)
-    page.context.close()
+    assert "Could not load data" not in _body(other)
+    # a dataset switch in one tab reaches the other
+    from app.sources import SYNTHETIC_NAME
+
+    box = input_by_label(page, "Dataset")
+    box.click()
+    page.get_by_role("option", name=SYNTHETIC_NAME).click()
+    other.wait_for_function(
+        f"() => document.body.innerText.includes('{SYNTHETIC_NAME}') && "
+        "document.body.innerText.includes('4000 poses')", timeout=30_000)
+    assert app.worker.idle(30) and app.tab(DataTab).dataset.value == SYNTHETIC_NAME
     other.context.close()
