@@ -15,6 +15,7 @@ from . import quaternion
 from .gaussian import RegularizationWarning
 from .io import load
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
+from .product import product
 from .regression import Regression
 from .space import Space
 
@@ -22,6 +23,7 @@ __all__ = [
     "Space",
     "QGMM",
     "load",
+    "product",
     "Regression",
     "FitProgress",
     "ConvergenceWarning",

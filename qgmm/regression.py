@@ -237,10 +237,29 @@ def chart_jacobian(u: Array) -> Array:
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
     b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    skew = _skew(u)
+    return np.eye(3) + a[..., None, None] * skew + b[..., None, None] * (skew @ skew)
+
+
+def chart_jacobian_inverse(u: Array) -> Array:
+    """``chart_jacobian(u)⁻¹`` in closed form, ``(..., 3, 3)``, stable up to ``|u| = pi``:
+    ``I - [u]ₓ / 2 + (1/θ² - cot(θ/2) / (2θ)) [u]ₓ²``."""
+    u = np.asarray(u, dtype=np.float64)
+    theta2 = np.sum(u * u, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    c = np.where(small, 1.0 / 12.0 + theta2 / 720.0,
+                 1.0 / safe**2 - 0.5 / (safe * np.tan(0.5 * safe)))
+    skew = _skew(u)
+    return np.eye(3) - 0.5 * skew + c[..., None, None] * (skew @ skew)
+
+
+def _skew(u: Array) -> Array:
     skew = np.zeros((*u.shape[:-1], 3, 3))
     skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -u[..., 2], u[..., 1], -u[..., 0]
     skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = u[..., 2], -u[..., 1], u[..., 0]
-    return np.eye(3) + a[..., None, None] * skew + b[..., None, None] * (skew @ skew)
+    return skew
 
 
 def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
