@@ -541,14 +541,11 @@ def fit(model: QGMM, X, sample_weight=None, callback: Callable[[FitProgress], bo
         if model._stopped:
             break
 
-    model.weights_, model.means_, model.covariances_ = best["params"]
-    model.precisions_cholesky_ = gaussian.precision_cholesky(
-        model.covariances_, model.covariance_type)
+    model._set_parameters(*best["params"])
     model.converged_ = best["converged"]
     model.n_iter_ = best["n_iter"]
     model.lower_bound_ = best["lower_bound"]
     model.history_ = best["history"]
-    model._conditioners = {}
     if not model.converged_ and not model._stopped:
         warnings.warn(
             f"EM did not converge in max_iter={model.max_iter} iterations "
