@@ -236,7 +236,7 @@ def test_bad_csv_files(tmp_path, text, pattern):
 
 @pytest.mark.parametrize("text, pattern", [
     ("0 1 2 3 0 0 0 1\n0 1 2 3 0 0 1\n", r"line 2: 7 fields, expected 8"),
-    ("# c\n0 1 2 3 0 0 0 1\n0 1 2 3 0 x 0 1\n", r"line 3, field 6 \(qy\): 'x' is not a number"),
+    ("# c\n0 1 2 3 0 0 0 1\n0 1 2 3 0 x 0 1\n", r"line 3, column 'qy': 'x' is not a number"),
     ("0 1 2 3 0 0 0 1\n0 1 2 nan 0 0 0 1\n", r"line 2: column 'tz' is nan"),
     ("0 1 2 3 0 0 0 0\n", r"line 1: zero quaternion"),
 ])

@@ -1,0 +1,125 @@
+"""pandas DataFrames <-> :class:`PoseData` and model samples, by column name (pandas optional).
+
+Columns are recognised as in CSV files (:mod:`.columns`). A time column of
+``datetime64`` values becomes seconds relative to ``time_origin`` (UNIX seconds
+of its first whole second).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..space import Space
+from .columns import plan_columns, to_relative_seconds
+from .poses import POSE_VARIABLES, PoseData, is_pose_space
+
+__all__ = ["from_dataframe", "to_dataframe", "is_dataframe", "samples_from_dataframe"]
+
+
+def is_dataframe(obj: Any) -> bool:
+    """Whether ``obj`` is a pandas DataFrame (without importing pandas)."""
+    cls = type(obj)
+    return cls.__name__ == "DataFrame" and cls.__module__.split(".")[0] == "pandas"
+
+
+def _pandas():
+    try:
+        import pandas as pd
+    except ImportError:
+        from .rosbag import OptionalDependencyError
+
+        raise OptionalDependencyError("DataFrames need pandas: pip install pandas",
+                                      name="pandas") from None
+    return pd
+
+
+def _numeric(frame: Any, column: Any, label: str, where: str) -> np.ndarray:
+    values = frame[column]
+    if getattr(values, "ndim", 1) != 1:
+        raise ValueError(f"{where}: column {label!r} appears twice")
+    try:
+        return values.to_numpy(dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: column {label!r} is not numeric (dtype {values.dtype})"
+                         ) from None
+
+
+def from_dataframe(frame: Any, name: str = "") -> PoseData:
+    """:meth:`PoseData.from_dataframe`: columns by name; ``attrs["time_origin"]`` is kept."""
+    if not is_dataframe(frame):
+        raise ValueError(f"expected a pandas DataFrame, got {type(frame).__name__}")
+    where = f"DataFrame {name!r}" if name else "DataFrame"
+    columns = list(frame.columns)
+    plan = plan_columns([str(c) for c in columns], where)
+    parts: dict[str, Any] = {}
+    for key, idx in plan.fields().items():
+        if key == "time":
+            continue
+        cols = [_numeric(frame, columns[i], plan.names[i], where) for i in idx]
+        parts[key] = cols[0] if key == "demo" else np.column_stack(cols)
+    origin = float(frame.attrs.get("time_origin", 0.0)) if hasattr(frame, "attrs") else 0.0
+    if plan.time is not None:
+        col = frame[columns[plan.time]]
+        if str(col.dtype).startswith("datetime64"):
+            pd = _pandas()
+            if col.isna().any():
+                raise ValueError(f"{where}: time column {plan.names[plan.time]!r} has missing "
+                                 f"values")
+            ns = pd.to_datetime(col, utc=True).astype("int64").to_numpy()
+            parts["time"], extra = to_relative_seconds(ns, "ns", plan.names[plan.time], where)
+        else:
+            raw = col.to_numpy()
+            if raw.dtype.kind not in "iu":
+                raw = _numeric(frame, columns[plan.time], plan.names[plan.time], where)
+            if np.isfinite(raw.astype(np.float64)).all():
+                parts["time"], extra = to_relative_seconds(raw, plan.time_unit,
+                                                           plan.names[plan.time], where)
+            else:
+                parts["time"], extra = raw, 0.0
+        origin += extra
+    return PoseData.create(**parts, name=name, time_origin=origin, source=where,
+                           row_label=lambda i: f"row {frame.index[i]!r}",
+                           columns=plan.column_names())
+
+
+def to_dataframe(data: PoseData) -> Any:
+    """:meth:`PoseData.to_dataframe`: columns ``t x y z qw qx qy qz demo joint0 ...``."""
+    pd = _pandas()
+    cols: dict[str, np.ndarray] = {}
+    if data.time is not None:
+        cols["t"] = data.time
+    if data.positions is not None:
+        cols.update(zip("xyz", data.positions.T, strict=True))
+    if data.quaternions is not None:
+        cols.update(zip(("qw", "qx", "qy", "qz"), data.quaternions.T, strict=True))
+    if data.demo is not None:
+        cols["demo"] = data.demo
+    if data.joints is not None:
+        cols.update((f"joint{i}", c) for i, c in enumerate(data.joints.T))
+    frame = pd.DataFrame(cols)
+    frame.attrs["time_origin"] = data.time_origin
+    if data.name:
+        frame.attrs["name"] = data.name
+    return frame
+
+
+def samples_from_dataframe(frame: Any, space: Space) -> np.ndarray:
+    """The ``(N, space.ambient_dim)`` samples of a DataFrame for a model over ``space``.
+
+    Columns are taken by name: the space's own column names
+    (``space.column_names()``, e.g. ``position[0]``, ``orientation.qw``, or the
+    variable name of a 1-D variable) if the frame has them all, else, for a
+    pose space, the CSV naming schemes (``x y z``, ``qw ...``, ``t``).
+    """
+    names = space.column_names()
+    have = {str(c): c for c in frame.columns}
+    if all(n in have for n in names):
+        return np.column_stack([_numeric(frame, have[n], n, "DataFrame") for n in names])
+    if is_pose_space(space):
+        return from_dataframe(frame).to_array(space)
+    missing = [n for n in names if n not in have]
+    raise ValueError(f"DataFrame: missing columns {missing} for a model over {space} "
+                     f"(pose variables {list(POSE_VARIABLES)} are also found by the CSV "
+                     f"names x, y, z, qw, qx, qy, qz, t)")

@@ -1,0 +1,103 @@
+"""KITTI odometry poses: 12 numbers a line, the 3x4 matrix ``[R | t]`` row major.
+
+No time stamps in the file; a ``<stem>_times.txt`` or ``times.txt`` beside it
+(one time in seconds a line, as in KITTI's ``sequences/NN/times.txt``) is read
+when present and has as many lines. Each ``R`` is projected onto the nearest
+rotation (SVD, the polar decomposition); a matrix further than
+:data:`ROTATION_TOL` from a rotation (or a reflection) is an error naming its line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import quaternion as quat
+from .columns import to_relative_seconds
+from .poses import PoseData
+from .text import Lines, Text, read_table, write_table
+
+__all__ = ["load_kitti", "save_kitti", "times_path", "ROTATION_TOL"]
+
+#: Largest accepted deviation of a singular value of ``R`` from 1 (KITTI files
+#: print 6-9 significant digits, so real rotations deviate by ~1e-6).
+ROTATION_TOL = 1e-3
+_FIELDS = tuple(f"r{i}{j}" if j < 3 else f"t{'xyz'[i]}" for i in range(3) for j in range(4))
+
+
+def times_path(path: Path) -> Path | None:
+    """The time stamps file of the KITTI poses file ``path``, if there is one."""
+    for candidate in (path.with_name(f"{path.stem}_times.txt"), path.with_name("times.txt")):
+        if candidate.is_file() and candidate != path:
+            return candidate
+    return None
+
+
+def load_kitti(text: Text, name: str) -> PoseData:
+    """Read a KITTI pose file (and its times file, see the module text)."""
+    source = text.source
+    if not any(line.strip() and not line.lstrip().startswith("#") for _, line in text.head()):
+        raise ValueError(f"{source}: empty file (no data rows)")
+    block, _ = read_table(text, None, 0, _FIELDS, range(12))
+    if block.shape[0] == 0:
+        raise ValueError(f"{source}: empty file (no data rows)")
+    where = Lines(text, 1)
+    bad = ~np.isfinite(block)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(f"{source}, {where(int(row))}: field {col + 1} ({_FIELDS[col]}) is "
+                         f"{block[row, col]} (expected a finite number)")
+    M = block.reshape(-1, 3, 4)
+    R, positions = M[:, :, :3], np.ascontiguousarray(M[:, :, 3])
+    U, S, Vt = np.linalg.svd(R)
+    det = np.linalg.det(U @ Vt)
+    off = (np.max(np.abs(S - 1.0), axis=1) > ROTATION_TOL) | (det < 0)
+    if off.any():
+        row = int(np.flatnonzero(off)[0])
+        what = "a reflection (determinant < 0)" if det[row] < 0 else (
+            f"singular values {np.round(S[row], 6).tolist()}, expected 1")
+        raise ValueError(f"{source}, {where(row)}: the 3x3 part is not a rotation matrix "
+                         f"({what}; {int(off.sum())} row(s) in all)")
+    quaternions = quat.from_matrix(U @ Vt)
+    time, origin = None, 0.0
+    if text.path is not None and (tpath := times_path(text.path)) is not None:
+        time, origin = _load_times(tpath, len(positions))
+    return PoseData.create(positions=positions, quaternions=quaternions, time=time,
+                           time_origin=origin, name=name, source=source, row_label=where)
+
+
+def _load_times(path: Path, n: int) -> tuple[np.ndarray, float]:
+    from .csv_format import _stored_origin
+
+    text = Text(str(path), path, None)
+    block, ints = read_table(text, None, 0, ("time",), [0], integer=0)
+    if block.shape[0] != n:
+        raise ValueError(f"{path}: {block.shape[0]} time stamps for {n} poses in the KITTI file "
+                         f"beside it")
+    stored = _stored_origin(text)
+    time = block[:, 0]
+    if not np.isfinite(time).all():
+        row = int(np.flatnonzero(~np.isfinite(time))[0])
+        raise ValueError(f"{path}, {Lines(text, 1)(row)}: time is {time[row]}")
+    time, origin = to_relative_seconds(ints if ints is not None else time, None, "time",
+                                       str(path))
+    return time, origin + stored
+
+
+def save_kitti(path: Path, data: PoseData) -> None:
+    """Write positions and orientations as KITTI ``[R | t]`` rows (and ``<stem>_times.txt``
+    beside it when ``data`` has time). Positions are exact; orientations come back to
+    within a few 1e-16 (quaternion -> matrix -> quaternion)."""
+    if data.positions is None or data.quaternions is None:
+        raise ValueError(f"{path}: KITTI needs positions and quaternions")
+    if data.demo is not None or data.joints is not None:
+        raise ValueError(f"{path}: KITTI cannot hold demo labels or joints; save as .csv or .npz")
+    R = quat.to_matrix(data.quaternions)
+    M = np.concatenate([R, data.positions[:, :, None]], axis=2).reshape(-1, 12)
+    write_table(path, None, list(M.T), sep=" ")
+    if data.time is not None:
+        comments = [] if data.time_origin == 0.0 else [
+            f"time_origin: {data.time_origin!r} (seconds; absolute time = time_origin + t)"]
+        write_table(path.with_name(f"{path.stem}_times.txt"), None, [data.time],
+                    comments=comments)
