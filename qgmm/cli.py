@@ -53,8 +53,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="comma-separated variables among time, position, orientation, in "
                         "column order (default: all the file has)")
     f.add_argument("--out", "-o", required=True, help="model file to write (JSON)")
-    f.add_argument("--format", choices=("csv", "tum", "npz"), default=None,
+    f.add_argument("--format", choices=_formats(), default=None,
                    help="pose file format (default: from extension and content)")
+    _add_bag_options(f)
     f.add_argument("--covariance", choices=("full", "diag"), default="full")
     f.add_argument("--max-iter", type=_positive_int, default=200)
     f.add_argument("--tol", type=_nonnegative_float, default=1e-4,
@@ -66,9 +67,11 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
 
-    i = sub.add_parser("info", help="summarise a model file",
-                       description="Print the space, weights and means of a model.")
-    i.add_argument("model")
+    i = sub.add_parser("info", help="summarise a model file or a pose file",
+                       description="Print the space, weights and means of a model (.json), "
+                                   "or the rows, variables and time span of a pose file.")
+    i.add_argument("model", help="model file (.json) or pose file")
+    _add_bag_options(i)
 
     s = sub.add_parser("sample", help="draw samples from a model",
                        description="Draw N samples from a model and write them as a pose file.")
@@ -88,6 +91,23 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--quiet", "-q", action="store_true")
     return p
+
+
+def _formats() -> tuple[str, ...]:
+    from .data import FORMATS
+
+    return FORMATS
+
+
+def _add_bag_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--topic", default=None, help="ROS bag: the pose topic (default: the only one)")
+    p.add_argument("--parent-frame", default=None, help="ROS bag: parent frame of a TF topic")
+    p.add_argument("--child-frame", default=None, help="ROS bag: child frame of a TF topic")
+
+
+def _bag_options(args) -> dict:
+    return {"topic": args.topic, "parent_frame": args.parent_frame,
+            "child_frame": args.child_frame}
 
 
 def _positive_int(text: str) -> int:
@@ -147,7 +167,7 @@ def _cmd_fit(args) -> int:
 
     path = _resolve_data(args.data)
     t0 = time.perf_counter()
-    data = load_poses(path, format=args.format)
+    data = load_poses(path, format=args.format, **_bag_options(args))
     space = _space_from(args.space, data)
     X = data.to_array(space)
     del data  # only X is needed from here on (halves the memory of 10^7-sample fits)
@@ -206,9 +226,33 @@ def _cmd_fit(args) -> int:
 def _cmd_info(args) -> int:
     from .io import load
 
+    if Path(args.model).suffix.lower() != ".json":
+        from .data import load_poses
+
+        print(_data_summary(load_poses(_resolve_data(args.model), **_bag_options(args)),
+                            args.model))
+        return 0
     model = load(args.model)
     print(_summary(model, args.model))
     return 0
+
+
+def _data_summary(data, source: str) -> str:
+    lines = [f"{source}: {len(data)} poses of {data.space()}"]
+    if data.time is not None:
+        t0, t1 = float(data.time.min()), float(data.time.max())
+        lines.append(f"  time: {t0:.9g} to {t1:.9g} s ({t1 - t0:.6g} s)"
+                     + (f", time_origin {data.time_origin!r} s (absolute = time_origin + t)"
+                        if data.time_origin else ""))
+    if data.positions is not None:
+        lo, hi = data.positions.min(axis=0), data.positions.max(axis=0)
+        lines.append("  position: " + ", ".join(f"{a} {lo[i]:+.4g} to {hi[i]:+.4g}"
+                                               for i, a in enumerate("xyz")))
+    if data.demo is not None:
+        lines.append(f"  {data.n_demos} demonstrations")
+    if data.joints is not None:
+        lines.append(f"  joints: {data.joints.shape[1]} per pose")
+    return "\n".join(lines)
 
 
 def _summary(model, source: str) -> str:

@@ -72,7 +72,7 @@ def load_poses(path_or_file: PathLike | IO[bytes], format: str | None = None, *,
         if not path.exists():
             raise ValueError(f"{source}: no such file")
         if path.is_dir() and format in (None, "bag") and is_bag(b"", path):
-            return load_bag(path, None, source, "", topic, parent_frame, child_frame)
+            return load_bag(path, None, source, path.name, topic, parent_frame, child_frame)
         if not path.is_file():
             raise ValueError(f"{source}: not a file")
         raw = None
@@ -83,8 +83,7 @@ def load_poses(path_or_file: PathLike | IO[bytes], format: str | None = None, *,
     if format is None:
         format = _guess_format(source, path, raw)
     if format == "bag":
-        return load_bag(path, raw, source, "" if path is not None else name, topic,
-                        parent_frame, child_frame)
+        return load_bag(path, raw, source, name, topic, parent_frame, child_frame)
     if format == "npz":
         return load_npz(path if raw is None else io.BytesIO(raw), source, name)
     text = Text(source, path, raw)

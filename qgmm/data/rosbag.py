@@ -251,7 +251,7 @@ def load_bag(path: Path | None, raw: bytes | None, source: str, name: str,
     if not len(stamps):
         raise ValueError(f"{source}: topic {chosen.topic!r} has no messages")
     time, origin = to_relative_seconds(stamps, "ns", "header.stamp", source)
-    label = name if name else chosen.topic.strip("/").replace("/", "_")
+    label = name or chosen.topic.strip("/").replace("/", "_")
     return PoseData.create(time=time, positions=values[:, :3], quaternions=values[:, 3:],
                            time_origin=origin, name=label,
                            source=f"{source}, topic {chosen.topic}",
