@@ -250,7 +250,7 @@ def _cmd_fit(args) -> int:
 def _cmd_info(args) -> int:
     from .io import load
 
-    if Path(args.model).suffix.lower() != ".json":
+    if not _is_model_file(args.model):
         from .data import load_poses
 
         print(_data_summary(load_poses(_resolve_data(args.model), **_bag_options(args)),
@@ -259,6 +259,19 @@ def _cmd_info(args) -> int:
     model = load(args.model)
     print(_summary(model, args.model))
     return 0
+
+
+def _is_model_file(name: str) -> bool:
+    """A ``.json`` file, or a file whose first non-blank character is ``{``; else pose data."""
+    path = Path(name)
+    if path.suffix.lower() == ".json" or not path.is_file():
+        return path.suffix.lower() == ".json" or not _resolve_data(name).is_file()
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(256).lstrip()
+    except OSError:
+        return True  # the model loader reports it
+    return head.startswith(b"{")
 
 
 def _data_summary(data, source: str) -> str:

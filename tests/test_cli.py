@@ -90,7 +90,8 @@ def test_reachable_command(tmp_path, capsys):
     (["fit", "demos", "-k", "2", "--tol", "-1", "--out", "m.json"], "non-negative"),
     (["fit", "BAD", "-k", "2", "--out", "m.json"], "line 3, column 'y': 'oops' is not a number"),
     (["fit", "SHORT", "-k", "5", "--out", "m.json"], "2 samples, fewer than --components 5"),
-    (["info", "BAD"], "not a qgmm model file"),
+    (["info", "BAD"], "line 3, column 'y': 'oops' is not a number"),  # info reads pose files
+    (["info", "BAD.json"], "not a qgmm model file"),
     (["info", "missing.json"], "cannot read model file"),
     (["sample", "missing.json", "5", "--out", "s.csv"], "cannot read model file"),
     (["sample", "MODEL", "-3", "--out", "s.csv"], "expected a positive integer"),
@@ -101,6 +102,7 @@ def test_reachable_command(tmp_path, capsys):
 def test_errors_are_one_line_with_status_2(tmp_path, capsys, monkeypatch, argv, message):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "BAD").write_text("x,y,z\n1,2,3\n4,oops,6\n")
+    (tmp_path / "BAD.json").write_text("x,y,z\n1,2,3\n4,oops,6\n")
     (tmp_path / "SHORT").write_text("x,y,z\n1,2,3\n4,5,6\n")
     if "MODEL" in argv:
         assert main(["fit", "demos", "-k", "2", "--out", "MODEL", "-q"]) == 0
