@@ -243,6 +243,10 @@ class QGMM:
             raise ValueError("this QGMM is not fitted yet: call fit(X) first")
 
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
+        if type(X).__name__ == "DataFrame":  # pandas: columns by name (qgmm.data.frames)
+            from .data.frames import samples_from_dataframe
+
+            X = samples_from_dataframe(X, self.space)
         return self.space.validate(X, what=what)
 
     # --------------------------------------------------- fitted parameters
