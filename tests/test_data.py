@@ -227,7 +227,10 @@ def write(tmp_path, text, name="bad.csv"):
     ("# only a comment\n\n", r"empty file"),
     ("x,y,z\n", r"no data rows after the header"),
 ])
-def test_bad_csv_files(tmp_path, text, pattern):
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_bad_csv_files(tmp_path, monkeypatch, engine, text, pattern):
+    if engine == "numpy":  # the fallback without pandas gives the same messages
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
     path = write(tmp_path, text)
     with pytest.raises(ValueError, match=pattern) as info:
         load_poses(path)
@@ -240,7 +243,10 @@ def test_bad_csv_files(tmp_path, text, pattern):
     ("0 1 2 3 0 0 0 1\n0 1 2 nan 0 0 0 1\n", r"line 2: column 'tz' is nan"),
     ("0 1 2 3 0 0 0 0\n", r"line 1: zero quaternion"),
 ])
-def test_bad_tum_files(tmp_path, text, pattern):
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_bad_tum_files(tmp_path, monkeypatch, engine, text, pattern):
+    if engine == "numpy":
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
     with pytest.raises(ValueError, match=pattern):
         load_poses(write(tmp_path, text, "bad.tum"))
 
@@ -284,8 +290,11 @@ def test_other_bad_inputs(tmp_path):
         save_poses(tmp_path / "x.tum", make_data())
 
 
-def test_large_csv_round_trips(tmp_path):
-    n = 200_000
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_large_csv_round_trips(tmp_path, monkeypatch, engine):
+    if engine == "numpy":
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
+    n = 100_000
     rng = np.random.default_rng(0)
     data = PoseData(rng.normal(size=(n, 3)), Q.random(n, rng), time=np.arange(n) * 0.01,
                     demo=np.arange(n) // 1000)

@@ -29,7 +29,10 @@ def euroc_like(n=200, seed=0):
     return "\n".join(lines) + "\n", stamps, pos, q
 
 
-def test_euroc_ground_truth_loads_by_name_with_exact_nanoseconds(tmp_path):
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_euroc_ground_truth_loads_by_name_with_exact_nanoseconds(tmp_path, monkeypatch, engine):
+    if engine == "numpy":  # without pandas: numpy.loadtxt, int64 stamps read again
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
     text, stamps, pos, q = euroc_like()
     path = tmp_path / "data.csv"
     path.write_text(text)

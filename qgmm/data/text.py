@@ -197,13 +197,16 @@ def _read_pandas(text, delim, skiprows, n_fields, used, integer):
     except ImportError:
         return None
     dtypes = {i: np.float64 for i in used if i != integer}
+    # pandas < 3 parses floats exactly (correctly rounded) only with "round_trip"
+    exact = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             frame = pd.read_csv(text._handle(), sep=delim if delim else r"\s+", header=None,
                                 skiprows=skiprows, comment="#", skip_blank_lines=True,
                                 dtype=dtypes, engine="c", encoding="utf-8-sig",
-                                low_memory=False, keep_default_na=False, na_values=[""])
+                                low_memory=False, keep_default_na=False, na_values=[""],
+                                **exact)
     except (ValueError, OverflowError, TypeError, MemoryError, pd.errors.ParserError,
             pd.errors.EmptyDataError):
         return False
