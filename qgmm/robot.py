@@ -111,7 +111,8 @@ class Robot:
         self.source = str(source)
         #: mesh files named in the URDF that were not found (as written in the file)
         self.missing_meshes: list[str] = list(missing_meshes)
-        #: mesh files that were found but could not be read
+        #: mesh files that were found but that trimesh could not read (an error; a
+        #: file that trimesh reads as empty is not detected)
         self.unreadable_meshes: list[str] = list(unreadable_meshes)
         robot = urdf.robot
         self.name = str(robot.name or Path(self.source).stem)
@@ -461,6 +462,39 @@ class Robot:
         except ValueError:
             return False
         return True
+
+    def skeleton(self, q: ArrayLike | None = None) -> tuple[Array, Array]:
+        """A stick drawing of the robot at one joint vector (for links without meshes).
+
+        Parameters
+        ----------
+        q : ``(n_joints,)`` joint vector (default: zeros clipped into the limits).
+
+        Returns
+        -------
+        joint_positions : (J, 3) the origin of every joint connected to the
+            root link (the frame of its child link), in the order of the URDF.
+        segments : (S, 2, 3) a segment from each such joint's parent-link
+            origin to its child-link origin, for the joints whose origin is
+            offset from their parent's (draw a cylinder per segment and a
+            sphere per joint). Root-link frame, URDF units (metres).
+        """
+        if q is None:
+            q = np.clip(np.zeros(self.n_joints), *self.joint_limits.T)
+        q, single = self._check_q(q)
+        if not single:
+            raise ValueError(f"q: skeleton takes one joint vector ({self.n_joints},), got "
+                             f"{q.shape}")
+        joints = [j for j in self.urdf.robot.joints if self._connected(j.child)]
+        origin = {self.root_link: np.zeros(3)}
+        for j in joints:
+            for link in (j.parent, j.child):
+                if link not in origin:
+                    origin[link] = self.fk(q[0], link)[0]
+        points = np.array([origin[j.child] for j in joints]).reshape(-1, 3)
+        segs = [(origin[j.parent], origin[j.child]) for j in joints
+                if np.linalg.norm(origin[j.child] - origin[j.parent]) > 1e-12]
+        return points, np.array(segs).reshape(-1, 2, 3)
 
     # ----------------------------------------------------------- sampling
     def random_configurations(self, n: int, rng: int | np.random.Generator | None = None
@@ -927,6 +961,7 @@ def _load_with_meshes(yourdfpy, robot, handler, files: list[str], missing: list[
                              filename_handler=without_bad), unreadable
     finally:
         logger.setLevel(level)
+
 
 
 # what trimesh's loaders raise for damaged or unsupported mesh files (external data)

@@ -301,7 +301,8 @@ def archive_mesh_handler(root: Path, urdf_rel: str, names: list[str]) -> Callabl
     (shallowest first), then as ``rest`` from the archive root and from the
     URDF's folder and its parents. Relative paths are taken from the URDF's
     folder. Nothing outside the archive is ever returned (a path that does
-    not resolve inside it is returned unchanged, and so reported missing).
+    not resolve inside it is returned unchanged, or as "" if absolute, and
+    so reported missing).
     """
     root = root.resolve()
     folders: dict[str, list[str]] = {}
@@ -334,8 +335,8 @@ def archive_mesh_handler(root: Path, urdf_rel: str, names: list[str]) -> Callabl
             while d:
                 candidates.append(posixpath.join(d, rest))
                 d = posixpath.dirname(d)
-        elif fname.startswith("file://") or fname.startswith("/"):
-            return fname  # absolute: never looked up outside the archive
+        elif fname.startswith("file://") or fname.startswith("/") or fname[1:3] == ":\\":
+            return ""  # absolute: never looked up outside the archive (reported missing)
         else:
             candidates.append(posixpath.join(urdf_dir, fname))
         for c in candidates:
