@@ -430,10 +430,11 @@ class Robot:
             return np.array(p), np.array(r)
         N = q.shape[0]
         pos, rot = np.empty((N, 3)), np.empty((N, 4))
-        for start in range(0, N, chunk):
-            R, t = _evaluate(chain, q[start:start + chunk])
-            pos[start:start + chunk] = t.T
-            rot[start:start + chunk] = _soa_to_quaternions(R)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: checked below
+            for start in range(0, N, chunk):
+                R, t = _evaluate(chain, q[start:start + chunk])
+                pos[start:start + chunk] = t.T
+                rot[start:start + chunk] = _soa_to_quaternions(R)
         if not (np.isfinite(pos).all() and np.isfinite(rot).all()):
             raise ValueError(_overflow(self.joint_names, q))
         return pos, rot
@@ -442,7 +443,8 @@ class Robot:
         """Homogeneous transforms ``(N, 4, 4)`` (or ``(4, 4)`` for one vector) of ``link``."""
         link = self.default_link if link is None else _check_link_name(link)
         q, single = self._check_q(q)
-        R, t = _evaluate(self._chain(link), q)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: checked below
+            R, t = _evaluate(self._chain(link), q)
         if not (np.isfinite(R).all() and np.isfinite(t).all()):
             raise ValueError(_overflow(self.joint_names, q))
         T = np.zeros((q.shape[0], 4, 4))
