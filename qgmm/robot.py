@@ -456,6 +456,8 @@ class Robot:
         """``{link: (positions, quaternions)}`` for several links (default: all connected ones)."""
         if links is None:
             links = [n for n in self.link_names if self._connected(n)]
+        elif isinstance(links, str) or not all(isinstance(n, str) for n in links):
+            raise ValueError(f"links must be a list of link names, got {links!r}")
         return {n: self.fk(q, n) for n in links}
 
     def _connected(self, link: str) -> bool:
@@ -539,7 +541,7 @@ class Robot:
                 or chunk_size < 1:
             raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
         n = int(n)
-        link = self.default_link if link is None else link
+        link = self.default_link if link is None else _check_link_name(link)
         chain = self._chain(link)
         rng = _check_rng(rng, "rng")
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
