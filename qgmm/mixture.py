@@ -23,12 +23,13 @@ the chunks of a distributed array):
 
 from __future__ import annotations
 
-import copy
+import itertools
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from . import gaussian
@@ -46,6 +47,12 @@ INIT_MAX_SAMPLES = 100_000
 #: Most memory EM keeps for the (K, N) responsibilities between its two passes;
 #: beyond it they are recomputed in pass 2 (bounded memory for any N and K).
 RESPONSIBILITY_BYTES = 2 * 2**30
+#: Relative asymmetry ``|C_ij - C_ji| / sqrt(C_ii C_jj)`` a covariance given to
+#: ``from_parameters`` may have (EM's own second moments are symmetric to rounding).
+SYMMETRY_TOLERANCE = 1e-8
+#: How far from 1 the weights given to ``from_parameters`` may sum.
+WEIGHT_SUM_TOLERANCE = 1e-9
+_VERSIONS = itertools.count(1)  # parameter versions, unique over all models of the process
 
 
 class ConvergenceWarning(UserWarning):
@@ -175,7 +182,7 @@ class QGMM:
             setattr(self, name, value)
         try:
             self._check_params()
-        except ValueError:
+        except BaseException:
             for name, value in previous.items():  # a rejected change leaves the model as it was
                 setattr(self, name, value)
             raise
@@ -197,24 +204,39 @@ class QGMM:
             )
         if self.init_params not in INIT_PARAMS:
             raise ValueError(f"init_params must be one of {INIT_PARAMS}, got {self.init_params!r}")
-        if not (np.isfinite(self.reg_covar) and self.reg_covar >= 0):
-            raise ValueError(f"reg_covar must be a non-negative number, got {self.reg_covar!r}")
-        if not (np.isfinite(self.tol) and self.tol >= 0):
-            raise ValueError(f"tol must be a non-negative number, got {self.tol!r}")
+        _check_number("reg_covar", self.reg_covar)
+        _check_number("tol", self.tol)
+        if not isinstance(self.warm_start, (bool, np.bool_)):
+            raise ValueError(f"warm_start must be True or False, got {self.warm_start!r}")
+        _check_int("verbose", self.verbose, 0)
+        _check_random_state("random_state", self.random_state)
         K = self.n_components
         if self.weights_init is not None:
-            w = np.asarray(self.weights_init, dtype=float)
-            if w.shape != (K,) or np.any(w < 0) or not np.all(np.isfinite(w)) or w.sum() <= 0:
+            w = _float_array("weights_init", self.weights_init)
+            if w.shape != (K,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.max() > 0:
                 raise ValueError(
                     f"weights_init must be {K} non-negative finite numbers with a positive sum, "
-                    f"got shape {w.shape}"
+                    f"got {w.tolist() if w.size <= 8 else f'shape {w.shape}'}"
                 )
         if self.means_init is not None:
-            m = np.asarray(self.means_init, dtype=float)
+            m = _float_array("means_init", self.means_init)
             if m.shape != (K, self.space.ambient_dim):
                 raise ValueError(
                     f"means_init must have shape ({K}, {self.space.ambient_dim}), got {m.shape}"
                 )
+            self.space.validate(m, what="means_init")  # finite, non-zero quaternions
+
+    def _check_warm_start(self) -> bool:
+        """The previous fit can be continued: same space, K and covariance layout."""
+        K, D = self.n_components, self.space.tangent_dim
+        shape = (K, D) if self.covariance_type == "diag" else (K, D, D)
+        if self.means_.shape != (K, self.space.ambient_dim) or self.covariances_.shape != shape:
+            raise ValueError(
+                f"warm_start: the previous fit has means {self.means_.shape} and covariances "
+                f"{self.covariances_.shape}, but n_components={K}, covariance_type="
+                f"{self.covariance_type!r} and this space need {shape}; set warm_start=False "
+                "to refit from scratch")
+        return True
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "means_"):
@@ -222,6 +244,94 @@ class QGMM:
 
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
         return self.space.validate(X, what=what)
+
+    # --------------------------------------------------- fitted parameters
+    @classmethod
+    def from_parameters(
+        cls,
+        space: Space,
+        weights: ArrayLike,
+        means: ArrayLike | Mapping[str, ArrayLike],
+        covariances: ArrayLike,
+        covariance_type: str = "full",
+        **params,
+    ) -> QGMM:
+        """A fitted ``QGMM`` with the given parameters (no data, no EM).
+
+        Parameters
+        ----------
+        space : Space
+        weights : (K,) non-negative, summing to 1 (within ``WEIGHT_SUM_TOLERANCE``),
+            at least one positive.
+        means : (K, ambient_dim) array or dict ``{name: (K, dim)}``; quaternion
+            means (scalar first) are normalised to unit norm.
+        covariances : (K, D, D) symmetric positive definite (``"full"``) or (K, D)
+            positive variances (``"diag"``), ``D = space.tangent_dim``, in the
+            tangent space at each mean (world-frame rotation vectors, rad²).
+        covariance_type : {"full", "diag"}
+        **params : other constructor arguments (``reg_covar``, ``random_state``, ...).
+
+        Raises
+        ------
+        ValueError
+            naming the argument, the component and what was expected.
+        """
+        if not isinstance(space, Space):
+            raise ValueError(f"space must be a qgmm.Space, got {type(space).__name__}")
+        if "n_components" in params:
+            raise ValueError("n_components is given by the length of weights")
+        w = _as_parameter(weights, "weights")
+        if w.ndim != 1 or w.shape[0] < 1:
+            raise ValueError(f"weights must be a non-empty 1-D array (K,), got shape {w.shape}")
+        model = cls(space, w.shape[0], covariance_type=covariance_type, **params)
+        model._set_parameters(*_check_parameters(space, w, means, covariances, covariance_type))
+        return model
+
+    def _set_parameters(self, weights: Array, means: Array, covariances: Array) -> None:
+        """The one writer of the fitted arrays, their precision Cholesky factors and
+        the regression cache; every change gets a new ``version_``.
+
+        The arrays are stored as read-only copies, so an in-place edit of
+        ``means_`` raises instead of leaving derived state stale.
+        """
+        arrays = [np.array(a, dtype=np.float64) for a in (weights, means, covariances)]
+        arrays.append(gaussian.precision_cholesky(arrays[2], self.covariance_type))
+        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading in
+        # its precision: keep the covariance the densities use, so sample/save/load agree.
+        arrays[2] = gaussian.consistent_covariances(arrays[2], arrays[3], self.covariance_type)
+        for a in arrays:
+            a.flags.writeable = False
+        # one assignment: a reader in another thread sees the old or the new set, never a mix
+        self._fitted = (*arrays, next(_VERSIONS))
+        self._conditioners = {}
+
+    def _fitted_part(self, index: int):
+        try:
+            return self.__dict__["_fitted"][index]
+        except KeyError:
+            raise AttributeError(
+                "this QGMM is not fitted yet: call fit(X) or QGMM.from_parameters(...)") from None
+
+    weights_ = property(lambda self: self._fitted_part(0), doc="(K,) component weights.")
+    means_ = property(lambda self: self._fitted_part(1),
+                      doc="(K, ambient_dim) means (quaternions scalar first).")
+    covariances_ = property(lambda self: self._fitted_part(2),
+                            doc="(K, D, D) or (K, D) covariances at the means (tangent space).")
+    precisions_cholesky_ = property(lambda self: self._fitted_part(3),
+                                    doc="Upper Cholesky factors of the precisions (gaussian.py).")
+    version_ = property(lambda self: self._fitted_part(4),
+                        doc="An int that changes whenever the fitted parameters change (unique "
+                            "in the process): key caches of derived data by it.")
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_conditioners", None)  # derived; rebuilt on use
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "_fitted" in state:  # unpickled arrays come back writeable: new version
+            self._set_parameters(*state["_fitted"][:3])
 
     # ------------------------------------------------------------------ fit
     def fit(
@@ -248,18 +358,24 @@ class QGMM:
         self
         """
         self._check_params()
+        from . import distributed  # imports nothing of dask's: only looks whether X is one
+        if distributed.is_dask_array(X):
+            return distributed.fit(self, X, sample_weight, callback, init_labels)
         X = self._validate(X)
         N, K = X.shape[0], self.n_components
         if N < K:
             raise ValueError(f"X has {N} samples, fewer than n_components={K}")
         weights = _check_sample_weight(sample_weight, N)
+        if callback is not None and not callable(callback):
+            raise ValueError(f"callback must be a function of one FitProgress, got {callback!r}")
+        _check_moments_fit(self.space, X)
         if init_labels is not None:
             init_labels = np.asarray(init_labels)
             if init_labels.shape != (N,) or not np.issubdtype(init_labels.dtype, np.integer) \
                     or init_labels.min() < 0 or init_labels.max() >= K:
                 raise ValueError(f"init_labels must be {N} integers in 0..{K - 1}")
         rng = np.random.default_rng(self.random_state)
-        warm = self.warm_start and hasattr(self, "means_")
+        warm = self.warm_start and hasattr(self, "means_") and self._check_warm_start()
         n_init = 1 if warm else self.n_init
 
         best = None
@@ -275,14 +391,11 @@ class QGMM:
             if self._stopped:
                 break
 
-        self.weights_, self.means_, self.covariances_ = best["params"]
-        self.precisions_cholesky_ = gaussian.precision_cholesky(
-            self.covariances_, self.covariance_type)
+        self._set_parameters(*best["params"])
         self.converged_ = best["converged"]
         self.n_iter_ = best["n_iter"]
         self.lower_bound_ = best["lower_bound"]
         self.history_ = best["history"]
-        self._conditioners = {}
         if not self.converged_ and not self._stopped:
             warnings.warn(
                 f"EM did not converge in max_iter={self.max_iter} iterations "
@@ -469,6 +582,7 @@ class QGMM:
         pi, means, covs = params
         if self.weights_init is not None:
             pi = np.asarray(self.weights_init, dtype=float)
+            pi = pi / pi.max()  # no overflow of the sum for weights near 1e308
             pi = pi / pi.sum()
         if self.means_init is not None:
             means = self.space.canonicalize(self.space.validate(self.means_init, what="means_init"))
@@ -548,14 +662,30 @@ class QGMM:
         """
         self._check_fitted()
         _check_int("n_samples", n_samples, 1)
+        _check_random_state("random_state", random_state)
         rng = np.random.default_rng(self.random_state if random_state is None else random_state)
         labels = rng.choice(self.n_components, size=n_samples, p=self.weights_)
-        chol = np.linalg.cholesky(gaussian.as_full(self.covariances_, self.covariance_type))
         Z = rng.standard_normal((n_samples, self.space.tangent_dim))
-        for k in range(self.n_components):
-            members = labels == k
-            Z[members] = Z[members] @ chol[k].T
-        return exp_at(self.space, self.means_[labels], Z), labels
+        # z = U⁻ᵀ e has covariance (U Uᵀ)⁻¹ = Σ for the precision Cholesky factor U: the
+        # factor the densities use, which exists for every covariance fit or load accepted.
+        prec = self.precisions_cholesky_
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.covariance_type == "diag":
+                Z /= prec[labels]
+            else:
+                for k in range(self.n_components):
+                    members = np.flatnonzero(labels == k)
+                    if members.size:
+                        Z[members] = scipy.linalg.solve_triangular(
+                            prec[k], Z[members].T, trans="T", lower=False).T
+        if not np.all(np.isfinite(Z)):
+            raise ValueError("cannot sample: the model's covariances overflow float64 "
+                             f"(largest variance {np.max(self.covariances_):.3g})")
+        X = exp_at(self.space, self.means_[labels], Z)
+        if not np.all(np.isfinite(X)):
+            raise ValueError("cannot sample: means plus deviations overflow float64 "
+                             "(means or covariances near 1e308)")
+        return X, labels
 
     # ------------------------------------------------------------ marginals
     def marginal(self, names: Sequence[str]) -> QGMM:
@@ -568,22 +698,25 @@ class QGMM:
         self._check_fitted()
         if isinstance(names, str):
             names = [names]
+        if not isinstance(names, Sequence) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"names must be a variable name or a list of names among "
+                             f"{list(self.space.names)}, got {names!r}")
         sub = self.space.subspace(names)
-        a_idx = self.space.ambient_index(names)
         t_idx = self.space.tangent_index(names)
-        out = copy.copy(self)
-        out.space = sub
-        out.means_init = None
-        out.means_ = self.means_[:, a_idx].copy()
         if self.covariance_type == "diag":
-            out.covariances_ = self.covariances_[:, t_idx].copy()
+            covs = self.covariances_[:, t_idx]
         else:
-            out.covariances_ = self.covariances_[:, t_idx][:, :, t_idx].copy()
-        out.weights_ = self.weights_.copy()
-        out.precisions_cholesky_ = gaussian.precision_cholesky(out.covariances_,
-                                                               self.covariance_type)
-        out._conditioners = {}
-        return out
+            covs = self.covariances_[:, t_idx][:, :, t_idx]
+        return self._like(sub, self.weights_, self.means_[:, self.space.ambient_index(names)],
+                          covs, self.covariance_type)
+
+    def _like(self, space: Space, weights, means, covariances, covariance_type: str) -> QGMM:
+        """A fitted model with this one's hyperparameters and the given parameters."""
+        params = {n: v for n, v in self.get_params().items()
+                  if n not in ("space", "n_components", "covariance_type", "means_init")}
+        if params["weights_init"] is not None and len(params["weights_init"]) != len(weights):
+            params["weights_init"] = None
+        return QGMM.from_parameters(space, weights, means, covariances, covariance_type, **params)
 
     # ----------------------------------------------------------- regression
     def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
@@ -608,6 +741,64 @@ class QGMM:
 
         self._check_fitted()
         return regress(self, inputs, output, covariance)
+
+    def condition(self, inputs: Mapping[str, ArrayLike],
+                  output: str | Sequence[str] | None = None) -> QGMM:
+        """The conditional mixture of ``output`` given ONE query (as gmr's ``GMM.condition``).
+
+        Parameters
+        ----------
+        inputs : dict ``{name: (dim,)}`` of observed values (one query; Euclidean
+            or quaternion variables).
+        output : a variable name, a list of names, or ``None`` for every variable
+            not in ``inputs``.
+
+        Returns
+        -------
+        QGMM over ``space.subspace(output)`` with the same K: weights are the
+        responsibilities ``h_k`` of the query (as in :meth:`regress`), means the
+        per-component predictions ``y_k`` (quaternions: ``exp`` of the conditional
+        tangent mean at the component mean) and covariances the Schur complements
+        ``S_k``, re-expressed in the chart at ``y_k`` (``J S_k Jᵀ`` with ``J`` the
+        chart-change differential, :func:`qgmm.regression.chart_jacobian`; see
+        docs/model.md). Its significant components are the modes of a multimodal
+        answer; :meth:`regress` blends them into one.
+        """
+        from .regression import condition
+
+        self._check_fitted()
+        return condition(self, inputs, output)
+
+    def transform(self, rotation: ArrayLike, translation: ArrayLike = (0.0, 0.0, 0.0)) -> QGMM:
+        """The model of the poses moved by the rigid transform ``T = (rotation, translation)``.
+
+        ``T`` acts on the left: ``position' = R(r) position + t`` and
+        ``q' = r ⊗ q`` for the model's quaternion variable; other variables (time)
+        are unchanged. Exact in the world-frame chart: means move as the poses, and
+        each covariance's position and rotation-vector blocks (with their cross
+        terms) are rotated by ``R(r)``; ``score_samples`` of moved data under the
+        moved model equals the original scores.
+
+        Parameters
+        ----------
+        rotation : (4,) quaternion ``[w, x, y, z]`` (normalised; ``r`` and ``-r`` give
+            the same model) or a scipy ``Rotation``.
+        translation : (3,) in the units of ``position``.
+
+        Returns
+        -------
+        QGMM with full covariances (a diagonal model's rotated covariances are not
+        diagonal), the same space, weights and hyperparameters.
+
+        Raises
+        ------
+        ValueError
+            when the space has no 3-D variable named ``position`` or not exactly one
+            quaternion variable (naming what is missing), or for a bad transform.
+        """
+        from .transform import transform_model
+
+        return transform_model(self, rotation, translation)
 
     # ------------------------------------------------------------------ io
     def save(self, path) -> None:
@@ -644,23 +835,131 @@ class _EStep:
         return r, gaussian.normalize_log_in_place(r)  # r becomes the responsibilities
 
 
+def _as_parameter(value, what: str) -> Array:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: expected numeric data ({exc})") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} has non-finite values")
+    return arr
+
+
+def _check_parameters(space: Space, weights: Array, means, covariances, covariance_type: str
+                      ) -> tuple[Array, Array, Array]:
+    """Check mixture parameters for ``QGMM.from_parameters``; returns float64 arrays."""
+    K, D = weights.shape[0], space.tangent_dim
+    if np.any(weights < 0):
+        raise ValueError(f"weights must be non-negative; component {np.argmin(weights)} has "
+                         f"{weights.min()}")
+    if abs(weights.sum() - 1.0) > WEIGHT_SUM_TOLERANCE:
+        raise ValueError(f"weights must sum to 1, got {weights.sum()!r}")
+    if not isinstance(means, Mapping):
+        means = _as_parameter(means, "means")
+        if means.shape != (K, space.ambient_dim):
+            cols = " ".join(space.column_names())
+            raise ValueError(f"means must have shape (K={K}, {space.ambient_dim}) with columns "
+                             f"[{cols}], got {means.shape}")
+    means = space.validate(means, what="means")  # names the variable; normalises quaternions
+    if means.shape[0] != K:
+        raise ValueError(f"means has {means.shape[0]} rows, expected K={K} (len(weights))")
+    covs = _as_parameter(covariances, "covariances")
+    expected = (K, D) if covariance_type == "diag" else (K, D, D)
+    if covs.shape != expected:
+        raise ValueError(f"covariances must have shape {expected} for covariance_type="
+                         f"{covariance_type!r} (tangent dimension {D}), got {covs.shape}")
+    if covariance_type == "diag":
+        bad = np.argwhere(covs <= 0)
+        if bad.size:
+            raise ValueError(f"covariances[{bad[0][0]}] has a non-positive variance "
+                             f"{covs[tuple(bad[0])]} in column {bad[0][1]}")
+        return weights, means, covs
+    scale = np.sqrt(np.abs(np.einsum("kii->ki", covs)))
+    asym = np.abs(covs - np.swapaxes(covs, 1, 2)) - SYMMETRY_TOLERANCE * (
+        scale[:, :, None] * scale[:, None, :])
+    if np.any(asym > 0):
+        k = int(np.argwhere(asym > 0)[0][0])
+        raise ValueError(f"covariances[{k}] is not symmetric")
+    try:
+        np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError:
+        # Singular to rounding (a fit with reg_covar=0 on degenerate data) is loaded with
+        # the diagonal loading and warning of gaussian.precision_cholesky; indefinite is not.
+        eig = np.linalg.eigvalsh(covs)
+        bad = np.flatnonzero(eig[:, 0] < -1e-12 * np.maximum(eig[:, -1], 0.0))
+        if bad.size or np.any(eig[:, -1] <= 0):
+            k = int(bad[0]) if bad.size else int(np.argmin(eig[:, -1]))
+            raise ValueError(f"covariances[{k}] is not positive definite (smallest eigenvalue "
+                             f"{eig[k, 0]:.3g})") from None
+    return weights, means, covs
+
+
 def _check_int(name: str, value, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_number(name: str, value) -> None:
+    """A finite, non-negative real scalar (not a bool, string or array)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+            value, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+
+
+def _check_random_state(name: str, value) -> None:
+    """What ``np.random.default_rng`` accepts that can be stated plainly: ``None``, an
+    integer >= 0, a ``Generator``, ``BitGenerator`` or ``SeedSequence``."""
+    if value is None or isinstance(value, (np.random.Generator, np.random.BitGenerator,
+                                           np.random.SeedSequence)):
+        return
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 0:
+        raise ValueError(f"{name} must be None, an integer >= 0 or a numpy Generator, "
+                         f"got {value!r}")
+
+
+def _float_array(name: str, value) -> Array:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be an array of numbers, got {value!r:.80}") from None
+
+
+#: Largest Euclidean value EM accepts: beyond it second moments overflow float64.
+MAX_ABS_VALUE = 1e150
+
+
+def _check_moments_fit(space: Space, X: Array) -> None:
+    """EM sums squared deviations: values beyond ``MAX_ABS_VALUE`` would overflow them."""
+    for name in space.euclidean_names:
+        block = X[:, space.columns(name)]
+        big = np.flatnonzero(np.max(np.abs(block), axis=1) > MAX_ABS_VALUE)
+        if big.size:
+            raise ValueError(
+                f"X: variable {name!r} has a value of {block[big[0]].max():.3g} at row "
+                f"{big[0]}; values beyond ±{MAX_ABS_VALUE:g} overflow the covariances "
+                "(rescale the data, e.g. to other units)")
 
 
 def _check_sample_weight(sample_weight, N: int) -> Array:
     if sample_weight is None:
         return np.ones(N)
-    w = np.asarray(sample_weight, dtype=np.float64)
+    w = _float_array("sample_weight", sample_weight)
     if w.shape != (N,):
         raise ValueError(f"sample_weight must have shape ({N},), got {w.shape}")
     bad = np.flatnonzero(~np.isfinite(w) | (w < 0))
     if bad.size:
         raise ValueError(f"sample_weight must be finite and non-negative; row {bad[0]} "
                          f"is {w[bad[0]]}")
-    if w.sum() <= 0:
+    top = w.max()
+    if top <= 0:
         raise ValueError("sample_weight sums to zero")
+    with np.errstate(over="ignore"):
+        total = w.sum()
+    if not np.isfinite(total) or total < 1e-250:  # rescale: only ratios matter
+        w = w / top
     return w
 
 
