@@ -561,11 +561,9 @@ class Robot:
             if callback is not None and callback(done, n) is True and done < n:
                 joints, pos, rot = joints[:done].copy(), pos[:done].copy(), rot[:done].copy()
                 break
-        data = PoseData.__new__(PoseData)
-        data.positions, data.quaternions, data.joints = pos, rot, joints
-        data.time = data.demo = None
-        data.name = f"{self.name} reachable {link}"
-        return data
+        name = f"{self.name} reachable {link}"
+        return PoseData.create(positions=pos, quaternions=rot, joints=joints, name=name,
+                               source=name, copy=False)
 
 
     # ---------------------------------------------------- inverse kinematics
