@@ -65,8 +65,11 @@ EXTRA_HINT = "pip install 'qgmm[dask]'"
 #: Fan-in of the tree reduction of per-block statistics.
 SPLIT_EVERY = 16
 #: glibc mmap threshold set on processes started with ``MALLOC_TRIM_THRESHOLD_``
-#: (dask's workers); ``None`` leaves malloc alone. See :func:`_relax_worker_malloc`.
-WORKER_MMAP_THRESHOLD: int | None = 64 * 2**20
+#: (dask's workers): above the kernel's per-chunk temporaries (``K x D x chunk_size``
+#: doubles, 1.5 MB for K = 16 poses), below typical blocks, which stay mmapped and so
+#: go back to the system when freed. ``None`` leaves malloc alone.
+#: See :func:`_relax_worker_malloc`.
+WORKER_MMAP_THRESHOLD: int | None = 16 * 2**20
 
 
 def is_dask_array(X) -> bool:
@@ -230,7 +233,7 @@ def _chunks(n: int, step: int):
         yield slice(start, min(start + step, n))
 
 
-def _relax_worker_malloc() -> None:
+def _relax_worker_malloc(threshold: int | None) -> None:
     """Give the numpy chunk kernel back glibc's usual heap reuse on dask workers.
 
     Dask starts its worker processes with ``MALLOC_TRIM_THRESHOLD_=65536``.
@@ -239,17 +242,18 @@ def _relax_worker_malloc() -> None:
     doubles and more) becomes a fresh ``mmap`` with page faults on each use:
     one EM iteration took 4.6x as long in a measurement. Raising the mmap
     threshold (once per process; trimming stays as dask set it) brings it back
-    to within about 20%. Set :data:`WORKER_MMAP_THRESHOLD` to ``None`` to opt out.
+    to within about 20%. ``threshold`` is :data:`WORKER_MMAP_THRESHOLD` as the
+    client had it when the fit started (``None``: leave malloc alone).
     """
     global _MALLOC_DONE
-    if _MALLOC_DONE or WORKER_MMAP_THRESHOLD is None:
+    if _MALLOC_DONE or threshold is None:
         return
     _MALLOC_DONE = True
     if not sys.platform.startswith("linux") or "MALLOC_TRIM_THRESHOLD_" not in os.environ:
         return
     try:
         libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(ctypes.c_int(-3), ctypes.c_int(WORKER_MMAP_THRESHOLD))  # M_MMAP_THRESHOLD
+        libc.mallopt(ctypes.c_int(-3), ctypes.c_int(int(threshold)))  # M_MMAP_THRESHOLD
     except (OSError, AttributeError):  # not glibc: nothing to tune
         pass
 
@@ -307,7 +311,7 @@ class _FirstStats:
 
 def _first_block(block, wblock, lblock, task: dict, index: int, start: int):
     """Pass 1 on one block: ``(_FirstStats, kept responsibilities (K, n) or None)``."""
-    _relax_worker_malloc()
+    _relax_worker_malloc(task["mmap_threshold"])
     space, K = task["space"], task["K"]
     X = _check_block(space, block, index, start)
     n = X.shape[0]
@@ -338,7 +342,7 @@ def _first_block(block, wblock, lblock, task: dict, index: int, start: int):
 
 def _second_block(block, wblock, lblock, first, task: dict, index: int, start: int) -> Array:
     """Pass 2 on one block: unnormalised second moments about ``task["means"]``."""
-    _relax_worker_malloc()
+    _relax_worker_malloc(task["mmap_threshold"])
     X = _check_block(task["space"], block, index, start)
     w = _check_weights(wblock, index, start, X.shape[0])
     kept = None if first is None else first[1]
@@ -359,7 +363,7 @@ def _second_block(block, wblock, lblock, first, task: dict, index: int, start: i
 
 def _karcher_block(block, wblock, first, task: dict, index: int, start: int):
     """Tangent first moments about ``task["means"]`` (one Gauss-Newton step of the mean)."""
-    _relax_worker_malloc()
+    _relax_worker_malloc(task["mmap_threshold"])
     X = _check_block(task["space"], block, index, start)
     w = _check_weights(wblock, index, start, X.shape[0])
     K = task["means"].shape[0]
@@ -378,7 +382,7 @@ def _karcher_block(block, wblock, first, task: dict, index: int, start: int):
 
 def _score_block(block, wblock, task: dict, index: int, start: int) -> float:
     """Weighted sum of the log-likelihoods of one block's samples."""
-    _relax_worker_malloc()
+    _relax_worker_malloc(task["mmap_threshold"])
     X = _check_block(task["space"], block, index, start)
     w = _check_weights(wblock, index, start, X.shape[0])
     total = 0.0
@@ -399,8 +403,8 @@ def _weight_sum(w, index: int, start: int, n: int) -> float:
 
 
 def _sum_first(*parts: _FirstStats) -> _FirstStats:
-    total = parts[0]
-    for part in parts[1:]:
+    total = _FirstStats(parts[0].moments.space, parts[0].moments.K)  # inputs stay as they are
+    for part in parts:
         total.add(part)
     return total
 
@@ -573,8 +577,9 @@ class _Runner:
     # --------------------------------------------------------- passes
     def _task(self, resp: _Resp, keep: bool = False, **extra) -> object:
         task = {"space": self.space, "K": resp.K, "resp": resp, "keep": keep,
-                "chunk_size": int(self.model.chunk_size), "summer": self.summer, **extra}
-        return self.dask.delayed(task, traverse=False)
+                "chunk_size": int(self.model.chunk_size), "summer": self.summer,
+                "mmap_threshold": WORKER_MMAP_THRESHOLD, **extra}
+        return self.dask.delayed(task, pure=False, traverse=False)
 
     def first_pass(self, resp: _Resp, keep: bool):
         """Pass 1 over all blocks: (summed ``_FirstStats``, per-block delayed results)."""
@@ -583,9 +588,9 @@ class _Runner:
         labels = resp.labels
         parts = [delayed(_first_block, pure=False)(x, w, lab if labels else None, task, i, s)
                  for x, w, lab, i, s in self.blocks]
-        if keep:
-            parts = list(self.dask.persist(*parts))
         root = self.blocks.reduce([delayed(operator.getitem)(p, 0) for p in parts], _sum_first)
+        if keep:  # one graph: the blocks' results stay where they are for pass 2
+            root, *parts = self.dask.persist(root, *parts)
         (stats,) = self.dask.compute(root)
         if stats.n != self.blocks.N:
             raise RuntimeError(f"pass 1 saw {stats.n} of {self.blocks.N} rows")
@@ -629,26 +634,19 @@ class _Runner:
         estep = m._scorer(pi, means, gaussian.precision_cholesky(covs, m.covariance_type))
         delayed = self.dask.delayed
         task = self.dask.delayed({"space": self.space, "estep": estep,
-                                  "chunk_size": int(m.chunk_size)}, traverse=False)
+                                  "chunk_size": int(m.chunk_size),
+                                  "mmap_threshold": WORKER_MMAP_THRESHOLD}, pure=False,
+                                 traverse=False)
         parts = [delayed(_score_block, pure=False)(x, w, task, i, s)
                  for x, w, _, i, s in self.blocks]
         (ll,) = self.dask.compute(self.blocks.reduce(parts, _sum))
         return float(ll) / self.total
 
     # --------------------------------------------------------- EM
-    def estep(self, params) -> _EStep:
-        """The E-step of ``QGMM._em_step`` at ``params``."""
-        pi, means, covs = params
-        ctype = self.model.covariance_type
-        prec = gaussian.precision_cholesky(covs, ctype)
-        log_det = gaussian.log_det_precision(prec, ctype)
-        log_pi = np.log(np.maximum(pi, 1e-300))
-        return _EStep(Charts(self.space, means), prec, log_det, log_pi, ctype)
-
     def em_step(self, params) -> tuple[float, tuple]:
         """One E-step + M-step over the blocks, as ``QGMM._em_step`` in memory."""
         m = self.model
-        resp = _Resp(self.estep(params), self.K)
+        resp = _Resp(_estep_at(m, params), self.K)
         keep = self.K * self.blocks.N * 8 <= self.keep_budget
         stats, kept = self.first_pass(resp, keep)
         new_pi, new_means, dead = stats.moments.means(self.total)
@@ -713,6 +711,16 @@ class _Runner:
             raise ValueError(f"the {rows.size} samples drawn to initialise have zero weight; "
                              "give means_init or init_labels")
         return m._initialize(Xs, ws, rng, None)
+
+
+def _estep_at(model: QGMM, params) -> _EStep:
+    """The E-step of ``QGMM._em_step`` at ``params = (pi, means, covariances)``."""
+    pi, means, covs = params
+    ctype = model.covariance_type
+    prec = gaussian.precision_cholesky(covs, ctype)
+    log_det = gaussian.log_det_precision(prec, ctype)
+    log_pi = np.log(np.maximum(pi, 1e-300))
+    return _EStep(Charts(model.space, means), prec, log_det, log_pi, ctype)
 
 
 class _WorstRows:
