@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from . import gaussian
 from .mixture import (
     INIT_MAX_SAMPLES,
+    MAX_ABS_VALUE,
     QGMM,
     RESPONSIBILITY_BYTES,
     ConvergenceWarning,
@@ -209,6 +210,14 @@ def _check_block(space: Space, block, index: int, start: int) -> Array:
         name, sub = space._locate(space.names, int(col))
         raise ValueError(f"X: non-finite value {block[row, col]} in {name!r} (column {sub}) "
                          f"at row {start + row}, in {where}")
+    for name in space.euclidean_names:  # as the in-memory fit: squares must not overflow
+        big = np.flatnonzero(np.max(np.abs(block[:, space.columns(name)]), axis=1)
+                             > MAX_ABS_VALUE)
+        if big.size:
+            raise ValueError(f"X: variable {name!r} has a value of "
+                             f"{np.abs(block[big[0], space.columns(name)]).max():.3g} at row "
+                             f"{start + big[0]}, in {where}; values beyond ±{MAX_ABS_VALUE:g} "
+                             "overflow the covariances (rescale the data, e.g. to other units)")
     try:
         return space.validate(block, what=where)
     except ValueError as exc:  # e.g. a zero quaternion; its row counts within the block
@@ -398,8 +407,15 @@ def _take_rows(block, wblock, local: NDArray[np.intp], space: Space, index: int,
     return X[local], w[local]
 
 
-def _weight_sum(w, index: int, start: int, n: int) -> float:
-    return float(_check_weights(w, index, start, n).sum())
+def _weight_sum_max(w, index: int, start: int, n: int) -> Array:
+    w = _check_weights(w, index, start, n)
+    with np.errstate(over="ignore"):
+        return np.array([w.sum(), w.max(initial=0.0)])
+
+
+def _sum_max(*parts: Array) -> Array:
+    with np.errstate(over="ignore"):
+        return np.array([sum(p[0] for p in parts), max(p[1] for p in parts)])
 
 
 def _sum_first(*parts: _FirstStats) -> _FirstStats:
@@ -482,17 +498,21 @@ class _Blocks:
         return parts[0]
 
     def total_weight(self) -> float:
-        """Sum of the weights (validating them) without touching X."""
+        """Sum of the weights (validating them) without touching X; like the in-memory
+        fit, weights whose sum would overflow or underflow are divided by their maximum."""
         if self.weights[0] is None:
             return float(self.N)
         delayed = self.dask.delayed
-        parts = [delayed(_weight_sum)(w, i, s, n)
+        parts = [delayed(_weight_sum_max)(w, i, s, n)
                  for w, i, s, n in zip(self.weights, range(len(self.X)), self.starts,
                                        self.sizes, strict=True)]
-        total = float(self.dask.compute(self.reduce(parts, _sum))[0])
-        if total <= 0:
+        total, top = self.dask.compute(self.reduce(parts, _sum_max))[0]
+        if top <= 0:
             raise ValueError("sample_weight sums to zero")
-        return total
+        if not np.isfinite(total) or total < 1e-250:  # rescale: only ratios matter
+            self.weights = [delayed(operator.truediv)(w, top) for w in self.weights]
+            return self.total_weight()
+        return float(total)
 
     def gather(self, rows: NDArray[np.intp], space: Space) -> tuple[Array, Array]:
         """The validated samples and weights at global ``rows`` (any order), in that order."""
@@ -524,11 +544,13 @@ def fit(model: QGMM, X, sample_weight=None, callback: Callable[[FitProgress], bo
     weights) raise ``ValueError`` naming the block and the row of X.
     """
     model._check_params()
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be a function of one FitProgress, got {callback!r}")
     K = model.n_components
     blocks = _Blocks(model.space, X, sample_weight, init_labels, K)
     total = blocks.total_weight()
     rng = np.random.default_rng(model.random_state)
-    warm = model.warm_start and hasattr(model, "means_")
+    warm = model.warm_start and hasattr(model, "means_") and model._check_warm_start()
     n_init = 1 if warm else model.n_init
     runner = _Runner(model, blocks, total)
 

@@ -191,6 +191,8 @@ def test_npz_folder_errors_name_the_file(tmp_path):
     (lambda X: da.where((da.arange(len(X)) == 2501)[:, None] & (da.arange(7) >= 3), 0.0, X),
      r"X block 5 \(rows 2500\.\.2999\): variable 'orientation' has a zero quaternion at row 1 "
      r".*from row 2500 of X"),
+    (lambda X: da.where((da.arange(len(X)) == 777)[:, None] & (da.arange(7) == 1), 1e200, X),
+     r"'position' has a value of 1e\+200 at row 777, in X block 1 .*overflow"),
     (lambda X: X[X[:, 0] > 0], "unknown block sizes"),
     (lambda X: X[:2], "fewer than n_components=3"),
 ])
@@ -200,8 +202,20 @@ def test_bad_blocks_raise_errors_naming_the_block(poses, bad, message):
         QGMM(SPACE, 3, max_iter=2).fit(X)
 
 
+def test_tiny_weights_are_rescaled_as_in_memory(poses):
+    w = np.random.default_rng(3).uniform(0.5, 1.5, len(poses)) * 1e-300  # sum underflows
+    kw = dict(max_iter=3, tol=0, random_state=4)
+    a = fit_quietly(QGMM(SPACE, 3, **kw), poses, sample_weight=w)
+    b = fit_quietly(QGMM(SPACE, 3, **kw), da.from_array(poses, chunks=700),
+                    sample_weight=da.from_array(w, chunks=700))
+    assert np.all(np.isfinite(b.means_))
+    assert_same_fit(a, b)
+
+
 def test_bad_weights_and_labels(poses):
     X = da.from_array(poses, chunks=500)
+    with pytest.raises(ValueError, match="callback must be a function"):
+        QGMM(SPACE, 3).fit(X, callback=3)
     w = np.ones(len(poses))
     w[1700] = -1.0
     with pytest.raises(ValueError, match=r"row 1700 is -1.0 \(block 3\)"):
