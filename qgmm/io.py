@@ -159,7 +159,9 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
     weights = _array(doc["weights"], (K,), "weights", fail)
     means = _array(doc["means"], (K, space.ambient_dim), "means", fail)
     covs = _array(doc["covariances"], cov_shape, "covariances", fail)
-    if np.any(weights <= 0) or abs(weights.sum() - 1.0) > 1e-9:
+    with np.errstate(over="ignore"):
+        total = weights.sum()
+    if np.any(weights <= 0) or not abs(total - 1.0) <= 1e-9:
         raise fail("damaged model file: weights must be positive and sum to 1")
     _check_covariances(covs, ctype, fail)
     for name in space.quaternion_names:

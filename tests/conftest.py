@@ -31,3 +31,18 @@ def pose_truth():
         covs.append(S)
     means = np.column_stack([positions, orientations])
     return make_model(space, [0.5, 0.3, 0.2], means, np.array(covs))
+
+
+# ---- fuzz suite (tests/fuzz): thousands more cases behind --fuzz-long or -m fuzz_long
+def pytest_addoption(parser):
+    parser.addoption("--fuzz-long", action="store_true", default=False,
+                     help="also run the long form of the fuzz suite (tests/fuzz)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--fuzz-long") or "fuzz_long" in (config.option.markexpr or ""):
+        return
+    skip = pytest.mark.skip(reason="long fuzz case: run with --fuzz-long or -m fuzz_long")
+    for item in items:
+        if "fuzz_long" in item.keywords:
+            item.add_marker(skip)

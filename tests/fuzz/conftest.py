@@ -1,0 +1,15 @@
+"""Counts of the fuzz suite's outcomes, printed at the end of the session."""
+
+from fuzzlib import COUNTS
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    if not COUNTS["cases"]:
+        return
+    terminalreporter.write_sep("-", "qgmm fuzz suite")
+    terminalreporter.write_line(
+        f"fuzz cases: {COUNTS['cases']}, clean errors: {COUNTS['clean errors']}, "
+        f"accepted with finite output: {COUNTS['accepted']} "
+        f"(long form: python -m pytest tests/fuzz --fuzz-long)")
+    if getattr(config, "cache", None) is not None:
+        config.cache.set("qgmm/fuzz_counts", dict(COUNTS))
