@@ -20,6 +20,12 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 COVARIANCE_TYPES = ("full", "diag")
 
 
+#: Smallest variance regularisation gives a degenerate covariance (one of zeros, say):
+#: squared Mahalanobis distances of unit-scale offsets stay far from overflow (1e110),
+#: where a denormal floor made densities, regression gains and samples inf or NaN.
+VARIANCE_FLOOR = 1e-110
+
+
 class RegularizationWarning(UserWarning):
     """A covariance was not positive definite and was regularised further."""
 
@@ -43,13 +49,7 @@ def precision_cholesky(covariances: Array, covariance_type: str) -> Array:
     axis only, duplicated samples) is common in robotics.
     """
     if covariance_type == "diag":
-        var = np.array(covariances, dtype=np.float64)
-        floor = np.finfo(float).tiny
-        if np.any(var <= floor):
-            warnings.warn("non-positive variances were raised to a small floor",
-                          RegularizationWarning, stacklevel=3)
-            var = np.maximum(var, np.maximum(1e-12 * var.max(axis=1, keepdims=True), 1e-300))
-        return 1.0 / np.sqrt(var)
+        return 1.0 / np.sqrt(regularized_covariances(covariances, "diag", stacklevel=4))
     try:  # the common case in one batched LAPACK call per step
         lower = np.linalg.cholesky(covariances)
         return np.swapaxes(np.linalg.inv(lower), 1, 2)
@@ -57,30 +57,45 @@ def precision_cholesky(covariances: Array, covariance_type: str) -> Array:
         pass
     out = np.empty_like(covariances)
     for k in range(covariances.shape[0]):
-        out[k] = _precision_cholesky_one(covariances[k], k)
+        out[k] = _precision_cholesky_one(covariances[k], k)[0]
     return out
 
 
-def consistent_covariances(covariances: Array, prec_chol: Array, covariance_type: str
-                           ) -> Array:
-    """``covariances`` unchanged when they are positive definite, else the regularised
-    covariances ``(U Uᵀ)⁻¹`` that the precision Cholesky factors ``U`` stand for."""
+def regularized_covariances(covariances: Array, covariance_type: str, stacklevel: int = 3
+                            ) -> Array:
+    """The covariances that :func:`precision_cholesky` factorises: unchanged when they are
+    positive definite, else with its variance floor or diagonal loading (and warning).
+
+    ``precision_cholesky`` of the result needs no more regularisation and gives
+    bit-identical factors, so a fit can store the covariance its densities use.
+    """
     if covariance_type == "diag":
-        if np.all(covariances > np.finfo(float).tiny):
-            return covariances
-        return 1.0 / (prec_chol * prec_chol)
+        var = np.array(covariances, dtype=np.float64)
+        floor = np.finfo(float).tiny
+        if np.any(var <= floor):
+            warnings.warn("non-positive variances were raised to a small floor",
+                          RegularizationWarning, stacklevel=stacklevel)
+            var = np.maximum(var, np.maximum(1e-12 * var.max(axis=1, keepdims=True),
+                                             VARIANCE_FLOOR))
+        return var
     try:
         np.linalg.cholesky(covariances)
         return covariances
     except np.linalg.LinAlgError:
-        lower = np.swapaxes(np.linalg.inv(prec_chol), 1, 2)  # U = L⁻ᵀ, so L = (U⁻¹)ᵀ
-        return np.matmul(lower, np.swapaxes(lower, 1, 2))
+        pass
+    out = np.array(covariances, dtype=np.float64)
+    D = out.shape[-1]
+    for k in range(out.shape[0]):
+        jitter = _precision_cholesky_one(out[k], k)[1]
+        if jitter:
+            out[k] = out[k] + jitter * np.eye(D)
+    return out
 
 
-def _precision_cholesky_one(cov: Array, k: int) -> Array:
+def _precision_cholesky_one(cov: Array, k: int) -> tuple[Array, float]:
     D = cov.shape[0]
     jitter = 0.0
-    base = max(float(np.trace(cov)) / D, 1e-300) * 1e-10
+    base = max(float(np.trace(cov)) / D * 1e-10, VARIANCE_FLOOR)
     for _ in range(30):
         try:
             lower = np.linalg.cholesky(cov + jitter * np.eye(D))
@@ -89,7 +104,7 @@ def _precision_cholesky_one(cov: Array, k: int) -> Array:
                     f"component {k}: covariance was not positive definite; added {jitter:.3g} "
                     "to its diagonal (raise reg_covar to avoid this)",
                     RegularizationWarning, stacklevel=4)
-            return scipy.linalg.solve_triangular(lower, np.eye(D), lower=True).T
+            return scipy.linalg.solve_triangular(lower, np.eye(D), lower=True).T, jitter
         except np.linalg.LinAlgError:
             jitter = base if jitter == 0.0 else jitter * 10.0
     raise ValueError(f"component {k}: covariance could not be made positive definite")

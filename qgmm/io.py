@@ -165,8 +165,9 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
         raise fail("damaged model file: weights must be positive and sum to 1")
     _check_covariances(covs, ctype, fail)
     for name in space.quaternion_names:
-        norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
-        if np.any(np.abs(norms - 1.0) > 1e-9):
+        with np.errstate(over="ignore"):
+            norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
+        if not np.all(np.abs(norms - 1.0) <= 1e-9):
             raise fail(f"damaged model file: mean of {name!r} is not a unit quaternion")
     model.weights_, model.means_, model.covariances_ = weights, means, covs
     prec = gaussian.precision_cholesky(covs, ctype)  # positive definite: checked above
@@ -188,9 +189,10 @@ def _check_covariances(covs: np.ndarray, ctype: str, fail) -> None:
             raise fail(f"damaged model file: covariance of component {bad[0]} has a "
                        "non-positive variance")
         return
-    asym = np.abs(covs - np.swapaxes(covs, 1, 2))
-    scale = np.sqrt(np.abs(np.diagonal(covs, axis1=1, axis2=2)))
-    bound = 1e-9 * scale[:, :, None] * scale[:, None, :]
+    with np.errstate(over="ignore"):
+        asym = np.abs(covs - np.swapaxes(covs, 1, 2))
+        scale = np.sqrt(np.abs(np.diagonal(covs, axis1=1, axis2=2)))
+        bound = 1e-9 * scale[:, :, None] * scale[:, None, :]
     bad = np.flatnonzero(np.any(asym > bound, axis=(1, 2)))
     if bad.size:
         raise fail(f"damaged model file: covariance of component {bad[0]} is not symmetric")

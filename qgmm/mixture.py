@@ -295,12 +295,12 @@ class QGMM:
                 break
 
         self.weights_, self.means_, self.covariances_ = best["params"]
+        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading:
+        # keep the covariance the densities use, so sample, save and load agree with it.
+        self.covariances_ = gaussian.regularized_covariances(
+            self.covariances_, self.covariance_type)
         self.precisions_cholesky_ = gaussian.precision_cholesky(
             self.covariances_, self.covariance_type)
-        # A singular covariance (reg_covar=0 on identical rows) was loaded with jitter:
-        # keep the covariance the densities use, so sample, save and load agree with it.
-        self.covariances_ = gaussian.consistent_covariances(
-            self.covariances_, self.precisions_cholesky_, self.covariance_type)
         self.converged_ = best["converged"]
         self.n_iter_ = best["n_iter"]
         self.lower_bound_ = best["lower_bound"]
@@ -533,7 +533,8 @@ class QGMM:
         """(Weighted) mean log density of the samples."""
         values = self.score_samples(X)
         w = _check_sample_weight(sample_weight, values.shape[0])
-        return float(w @ values / w.sum())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(w @ values / w.sum()), "score")
 
     def predict_proba(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Posterior probability of each component for each sample, ``(N, K)``."""
@@ -554,12 +555,15 @@ class QGMM:
     def bic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Bayesian information criterion ``-2 log L + p log N`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + self.n_parameters() * np.log(values.shape[0]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + self.n_parameters()
+                                       * np.log(values.shape[0])), "bic")
 
     def aic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + 2.0 * self.n_parameters())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + 2.0 * self.n_parameters()), "aic")
 
     # ------------------------------------------------------------- sampling
     def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None
@@ -693,6 +697,13 @@ def _check_int(name: str, value, minimum: int) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def _finite_total(value: float, what: str) -> float:
+    if not np.isfinite(value):
+        raise ValueError(f"{what}: the total log-likelihood of X overflows float64 (samples "
+                         "astronomically far from every component)")
+    return value
+
+
 def _check_number(name: str, value) -> None:
     """A finite, non-negative real scalar (not a bool, string or array)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(
@@ -714,6 +725,8 @@ def _check_random_state(name: str, value) -> None:
 
 
 def _float_array(name: str, value) -> Array:
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name} must be real numbers, got complex values")
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):

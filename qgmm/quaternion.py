@@ -114,9 +114,9 @@ def normalize(q: ArrayLike) -> Array:
 def to_rotvec(q: ArrayLike) -> Array:
     """Rotation vector ``2 log(s q)`` (radians, ``(..., 4) -> (..., 3)``), sign-safe.
 
-    ``s = sign(w)`` (``+1`` when ``w == 0``), so the result has norm in ``[0, pi]``
-    and is the same for ``q`` and ``-q``. Uses ``atan2`` for full precision
-    near the identity.
+    ``s = sign(w)`` (when ``w == 0``, the sign of the first non-zero of ``x, y, z``),
+    so the result has norm in ``[0, pi]`` and is the same for ``q`` and ``-q``. Uses
+    ``atan2`` for full precision near the identity.
     """
     q = _as_quat(q)
     w = q[..., 0]
@@ -124,6 +124,10 @@ def to_rotvec(q: ArrayLike) -> Array:
     vnorm = np.sqrt(np.einsum("...i,...i->...", v, v))
     aw = np.abs(w)
     sign = np.where(w < 0.0, -1.0, 1.0)
+    if np.any(w == 0.0):  # a half turn: the first non-zero of x, y, z decides (as canonical)
+        lead = np.where(v[..., 0] != 0.0, v[..., 0], np.where(v[..., 1] != 0.0, v[..., 1],
+                                                               v[..., 2]))
+        sign = np.where(w == 0.0, np.where(lead < 0.0, -1.0, 1.0), sign)
     safe = np.where(vnorm > 0.0, vnorm, 1.0)
     # atan2(|v|, |w|) / |v| -> 1 / |w| as |v| -> 0, so the limit is finite.
     limit = 2.0 / np.where(aw > 0, aw, 1.0)

@@ -321,7 +321,9 @@ class Space:
 
 
 def _as_float_array(X: ArrayLike, what: str) -> NDArray[np.float64]:
+    if np.iscomplexobj(X):
+        raise ValueError(f"{what}: expected real numbers, got complex values")
     try:
         return np.asarray(X, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError, RecursionError) as exc:
         raise ValueError(f"{what}: expected numeric data ({exc})") from None

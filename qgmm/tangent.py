@@ -77,6 +77,11 @@ def rotvec_into(rel: Array, out: Array) -> None:
         np.maximum(vnorm, 1e-300, out=vnorm)
         scale /= vnorm
     np.copysign(scale, w, out=scale)
+    half_turn = w == 0.0
+    if half_turn.any():  # w = ±0: the sign of the first non-zero of x, y, z decides (as
+        # canonical does), so that q and -q give the same vector at exactly a half turn
+        lead = np.where(x != 0.0, x, np.where(y != 0.0, y, z))
+        scale[half_turn] = np.copysign(scale[half_turn], lead[half_turn])
     np.multiply(x, scale, out=out[:, 0, :])
     np.multiply(y, scale, out=out[:, 1, :])
     np.multiply(z, scale, out=out[:, 2, :])

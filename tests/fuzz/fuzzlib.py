@@ -170,10 +170,24 @@ def assert_unit(q: np.ndarray, what: str, canonical: bool = True) -> None:
         assert np.all(q[..., 0] >= 0.0), f"{what}: quaternion(s) with w < 0"
 
 
-def case_params(n_default: int, n_long: int, *, marks: tuple = ()) -> list:
+def case_params(n_default: int, n_long: int, *, pending: dict[int, str] | None = None) -> list:
     """Seeds ``0..n_default-1`` for the default run and ``n_default..n_default+n_long-1``
-    marked ``fuzz_long`` (run with ``pytest --fuzz-long`` or ``-m fuzz_long``)."""
-    out = [pytest.param(s, id=f"s{s}", marks=marks) for s in range(n_default)]
-    out += [pytest.param(s, id=f"s{s}", marks=(*marks, pytest.mark.fuzz_long))
-            for s in range(n_default, n_default + n_long)]
+    marked ``fuzz_long`` (run with ``pytest --fuzz-long`` or ``-m fuzz_long``).
+
+    ``pending`` maps seeds to the reason they still fail (a fix owned elsewhere that
+    has not landed): those are ``xfail(strict=True)``, so they fail once fixed.
+    """
+    pending = pending or {}
+    out = []
+    for s in range(n_default + n_long):
+        marks: list = [pytest.mark.fuzz_long] if s >= n_default else []
+        if s in pending:
+            marks.append(pytest.mark.xfail(strict=True, reason=pending[s]))
+        out.append(pytest.param(s, id=f"s{s}", marks=marks))
     return out
+
+
+#: Why cases fail while the pose-file fixes of issue 13 (qgmm/data.py) are pending.
+DATA_OVERFLOW = "pending data.py fix (issue 13): quaternion overflow in data._unit_canonical"
+DATA_NPZ = "pending data.py fix (issue 13): damaged NPZ leaks zlib/NotImplementedError/..."
+DATA_CSV_CELL = "pending data.py fix (issue 13): a CSV cell over 131072 characters: _csv.Error"

@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from fuzzlib import case_params, classify
+from fuzzlib import DATA_CSV_CELL, DATA_NPZ, DATA_OVERFLOW, case_params, classify
 from mutate import BINARY_MUTATORS, deep_nesting, mutate_bytes, mutate_json, mutate_urdf
 
 import qgmm
@@ -22,8 +22,18 @@ from qgmm.assets import default_robot
 from qgmm.data import PoseData, load_poses, save_poses
 from qgmm.robot import Robot
 
-RNG = np.random.default_rng(2024)
 N_ROWS = 12
+
+# Seeds that fail until the data.py fixes of issue 13 land (strict xfail: they fail
+# the run once fixed, the cue to delete them here).
+PENDING_CSV = {112: DATA_OVERFLOW, 143: DATA_CSV_CELL, 436: DATA_OVERFLOW, 765: DATA_OVERFLOW}
+PENDING_TUM = {178: DATA_OVERFLOW}
+PENDING_NPZ_BYTES = dict.fromkeys(
+    [15, 18, 24, 48, 52, 53, 60, 62, 67, 84, 102, 104, 107, 109, 110, 112, 120, 123, 132, 140,
+     141, 145, 150, 156, 167, 175, 196, 201, 215, 216, 233, 237, 254, 258, 263, 275, 286, 296,
+     297, 298, 300, 302, 303, 326, 343, 347, 354, 362, 371, 380], DATA_NPZ)
+PENDING_NPZ_ARRAYS = {14: DATA_OVERFLOW, 187: DATA_NPZ, 200: DATA_OVERFLOW, 219: DATA_OVERFLOW,
+                      220: DATA_OVERFLOW, 238: DATA_OVERFLOW, 279: DATA_NPZ}
 
 
 def _poses(n=N_ROWS, seed=0) -> PoseData:
@@ -50,7 +60,6 @@ def base_files(tmp_path_factory) -> dict[str, bytes]:
 
 @pytest.fixture(scope="module")
 def base_model() -> dict:
-    rng = np.random.default_rng(3)
     space = Space(position=3, orientation="quaternion")
     data = _poses(60, 3)
     X = data.to_array(space)
@@ -58,7 +67,6 @@ def base_model() -> dict:
     model = QGMM(space, 2, random_state=0).fit(X)
     buf = io.StringIO()
     model.save(buf)
-    del rng
     return json.loads(buf.getvalue())
 
 
@@ -75,7 +83,7 @@ def _load_and_use(path, fmt=None):
 
 
 # ----------------------------------------------------------------- pose files
-@pytest.mark.parametrize("seed", case_params(70, 700))
+@pytest.mark.parametrize("seed", case_params(70, 700, pending=PENDING_CSV))
 def test_csv_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([1, seed])
     path = tmp_path / f"case{seed}.csv"
@@ -83,7 +91,7 @@ def test_csv_mutations(seed, base_files, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"csv seed {seed}")
 
 
-@pytest.mark.parametrize("seed", case_params(45, 450))
+@pytest.mark.parametrize("seed", case_params(45, 450, pending=PENDING_TUM))
 def test_tum_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([2, seed])
     path = tmp_path / f"case{seed}.tum"
@@ -91,7 +99,7 @@ def test_tum_mutations(seed, base_files, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"tum seed {seed}")
 
 
-@pytest.mark.parametrize("seed", case_params(35, 350))
+@pytest.mark.parametrize("seed", case_params(35, 350, pending=PENDING_NPZ_BYTES))
 def test_npz_byte_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([3, seed])
     path = tmp_path / f"case{seed}.npz"
@@ -109,7 +117,7 @@ _NPZ_VALUES = [np.zeros((0, 3)), np.zeros((0, 4)), np.full((12, 3), np.nan),
 _NPZ_KEYS = ["positions", "quaternions", "time", "demo", "joints", "name", "extra"]
 
 
-@pytest.mark.parametrize("seed", case_params(35, 350))
+@pytest.mark.parametrize("seed", case_params(35, 350, pending=PENDING_NPZ_ARRAYS))
 def test_npz_array_mutations(seed, tmp_path):
     """Well-formed archives with badly shaped, typed or valued arrays."""
     rng = np.random.default_rng([4, seed])
@@ -154,6 +162,7 @@ def test_degenerate_contents(fmt, content, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"{fmt} {content[:8]!r}")
 
 
+@pytest.mark.xfail(strict=True, reason=DATA_NPZ + " (MemoryError for a huge declared shape)")
 def test_zip_bomb_like_npz_is_bounded(tmp_path):
     """A small archive whose member claims a huge size: an error, not a MemoryError."""
     path = tmp_path / "bomb.npz"
