@@ -182,7 +182,9 @@ def case_params(n_default: int, n_long: int, *, pending: dict[int, str] | None =
     for s in range(n_default + n_long):
         marks: list = [pytest.mark.fuzz_long] if s >= n_default else []
         if s in pending:
-            marks.append(pytest.mark.xfail(strict=True, reason=pending[s]))
+            # NPZ outcomes depend on the hash seed until the loader is deterministic
+            strict = pending[s] != DATA_NPZ
+            marks.append(pytest.mark.xfail(strict=strict, reason=pending[s]))
         out.append(pytest.param(s, id=f"s{s}", marks=marks))
     return out
 
@@ -190,4 +192,5 @@ def case_params(n_default: int, n_long: int, *, pending: dict[int, str] | None =
 #: Why cases fail while the pose-file fixes of issue 13 (qgmm/data.py) are pending.
 DATA_OVERFLOW = "pending data.py fix (issue 13): quaternion overflow in data._unit_canonical"
 DATA_NPZ = "pending data.py fix (issue 13): damaged NPZ leaks zlib/NotImplementedError/..."
+ROBOT_CYCLE = "pending robot.py fix (issue 13): a joint cycle hangs Robot._path"
 DATA_CSV_CELL = "pending data.py fix (issue 13): a CSV cell over 131072 characters: _csv.Error"

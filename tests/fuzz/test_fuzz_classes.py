@@ -345,7 +345,7 @@ def _fk_all(path):
 def test_urdf_joint_cycle_does_not_hang(tmp_path, panda_text):
     text = panda_text.replace('<child link="panda_link1"/>', '<child link="panda_link0"/>', 1)
     path = _urdf(tmp_path, text)
-    assert classify(lambda: _fk_all(path), [path.name], timeout=10) == "error"
+    assert classify(lambda: _fk_all(path), [path.name], timeout=3) == "error"
 
 
 @pytest.mark.parametrize("attr", [

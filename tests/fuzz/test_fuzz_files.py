@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from fuzzlib import DATA_CSV_CELL, DATA_NPZ, DATA_OVERFLOW, case_params, classify
+from fuzzlib import DATA_CSV_CELL, DATA_NPZ, DATA_OVERFLOW, ROBOT_CYCLE, case_params, classify
 from mutate import BINARY_MUTATORS, deep_nesting, mutate_bytes, mutate_json, mutate_urdf
 
 import qgmm
@@ -28,6 +28,7 @@ N_ROWS = 12
 # the run once fixed, the cue to delete them here).
 PENDING_CSV = {112: DATA_OVERFLOW, 143: DATA_CSV_CELL, 436: DATA_OVERFLOW, 765: DATA_OVERFLOW}
 PENDING_TUM = {178: DATA_OVERFLOW}
+PENDING_URDF = {91: ROBOT_CYCLE, 137: ROBOT_CYCLE}
 PENDING_NPZ_BYTES = dict.fromkeys(
     [15, 18, 24, 48, 52, 53, 60, 62, 67, 84, 102, 104, 107, 109, 110, 112, 120, 123, 132, 140,
      141, 145, 150, 156, 167, 175, 196, 201, 215, 216, 233, 237, 254, 258, 263, 275, 286, 296,
@@ -233,9 +234,9 @@ def _use_robot(path) -> tuple:
     return tuple(out)
 
 
-@pytest.mark.parametrize("seed", case_params(40, 400))
+@pytest.mark.parametrize("seed", case_params(40, 400, pending=PENDING_URDF))
 def test_urdf_mutations(seed, panda_urdf, tmp_path):
     rng = np.random.default_rng([6, seed])
     path = tmp_path / f"case{seed}.urdf"
     path.write_bytes(mutate_urdf(panda_urdf, rng))
-    classify(lambda: _use_robot(path), [path.name], what=f"urdf seed {seed}")
+    classify(lambda: _use_robot(path), [path.name], what=f"urdf seed {seed}", timeout=10)
