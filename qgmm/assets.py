@@ -24,6 +24,9 @@ __all__ = [
     "list_robots",
     "default_dataset",
     "default_robot",
+    "list_objects",
+    "object_mesh",
+    "object_grasps",
     "DATASET_EXTENSIONS",
 ]
 
@@ -39,7 +42,12 @@ _NAMES = {
     "datasets/demos.csv": "Demonstrations: point-to-point hand motions",
     "datasets/full_turn.csv": "Full turn about z (t -> orientation)",
     "datasets/panda_reachable.npz": "Panda reachable space (50k TCP poses)",
+    "datasets/mug_grasps.csv": "Mug grasps (1000 Panda-hand grasps, object frame)",
+    "datasets/box_grasps.csv": "Box grasps (1000 Panda-hand grasps, object frame)",
+    "datasets/bottle_grasps.csv": "Bottle grasps (1000 Panda-hand grasps, object frame)",
 }
+#: The bundled objects (``assets/objects/<name>.ply``, metres, standing on z = 0).
+_OBJECTS = ("mug", "box", "bottle")
 
 
 def _candidates() -> list[Path]:
@@ -132,3 +140,25 @@ def default_robot() -> Path:
 def default_dataset() -> Path:
     """Path of the bundled demonstrations (time, position, orientation, demo)."""
     return asset_path(_DEFAULT_DATASET)
+
+
+def list_objects() -> dict[str, Path]:
+    """``{name: mesh path}`` of the bundled objects (``mug``, ``box``, ``bottle``; PLY, metres)."""
+    return {name: asset_path(f"objects/{name}.ply") for name in _OBJECTS}
+
+
+def _object_name(name: str) -> str:
+    if not isinstance(name, str) or name not in _OBJECTS:
+        raise ValueError(f"unknown object {name!r}; bundled objects: {list(_OBJECTS)}")
+    return name
+
+
+def object_mesh(name: str) -> Path:
+    """Path of a bundled object's mesh, e.g. ``object_mesh("mug")``; ``ValueError`` if unknown."""
+    return asset_path(f"objects/{_object_name(name)}.ply")
+
+
+def object_grasps(name: str) -> Path:
+    """Path of a bundled object's grasp set (``datasets/<name>_grasps.csv``: Panda-hand TCP
+    poses in the object frame, z = approach, y = closing; made by ``assets/make_objects.py``)."""
+    return asset_path(f"datasets/{_object_name(name)}_grasps.csv")

@@ -46,7 +46,8 @@ def test_lookup_and_listing():
     robots, datasets = list_robots(), list_datasets()
     assert set(robots.values()) == {default_robot()}
     assert {p.name for p in datasets.values()} == {"full_turn.csv", "demos.csv",
-                                                   "panda_reachable.npz"}
+                                                   "panda_reachable.npz", "mug_grasps.csv",
+                                                   "box_grasps.csv", "bottle_grasps.csv"}
     with pytest.raises(FileNotFoundError, match="no asset 'datasets/nope.csv'.*demos.csv"):
         asset_path("datasets/nope.csv")
     with pytest.raises(ValueError, match="relative"):

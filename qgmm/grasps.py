@@ -1,0 +1,460 @@
+"""Antipodal grasps of a parallel-jaw gripper on a triangle mesh.
+
+:func:`antipodal_grasps` samples grasp poses of the bundled Panda hand on a
+``trimesh.Trimesh`` (or a mesh file), in the **object's frame**. The grasp
+pose is the pose of the hand's tool centre point (TCP, the URDF link
+``panda_hand_tcp``) in the Panda hand's convention:
+
+- **z = approach** direction (from the palm towards the fingertips),
+- **y = closing** direction (the fingers move along +-y),
+- x = y x z; the TCP lies midway between the two contacts.
+
+The hand is modelled by three boxes in the TCP frame, the same as the bundled
+URDF's geometry (:data:`PANDA_HAND`): two fingers 20 x 20 x 54 mm ending
+9 mm beyond the TCP, and a palm 60 x 200 x 60 mm whose face is 43.4 mm behind
+the TCP. A grasp of width ``w`` is checked with the fingers opened to
+``min(w + 2 * clearance, max_width)``, i.e. the pose just before closing.
+
+Algorithm (all steps vectorised over candidates):
+
+1. sample surface points and their face normals (area-weighted);
+2. cast a ray from each point into the object along a direction drawn
+   uniformly inside the friction cone about the inward normal, and take the
+   first exit point as the opposite contact (trimesh ray casting);
+3. keep pairs of width ``0 < w <= max_width`` whose connecting line lies in
+   both friction cones (half-angle ``friction_deg``);
+4. for each pair try ``n_angles`` rotations about the closing axis and keep
+   those where no point of a dense surface sample of the mesh lies inside a
+   finger or palm box (inflated by ``margin``), and no box centre is inside
+   the mesh (``mesh.contains``; together: the surface does not cross a box
+   and no box is buried in the object);
+5. draw one collision-free rotation per pair at random, and the sign of the
+   closing axis at random (the hand is symmetric under a half turn about z).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import quaternion as quat
+from .data import PoseData
+
+__all__ = ["antipodal_grasps", "sample_antipodal", "AntipodalGrasps", "GripperGeometry",
+           "PANDA_HAND", "load_mesh"]
+
+Array = NDArray[np.float64]
+PathLike = str | os.PathLike
+MESH_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """Boxes of a parallel-jaw hand in its TCP frame (metres; z approach, y closing).
+
+    Attributes
+    ----------
+    finger_size : (x, y, z) size of one finger box (y is its thickness).
+    finger_tip : z of the fingertips (the finger box spans
+        ``[finger_tip - finger_size[2], finger_tip]``).
+    palm_size : (x, y, z) size of the palm box, centred on the z axis.
+    palm_front : z of the palm's front face (it spans
+        ``[palm_front - palm_size[2], palm_front]``).
+    clearance : how far the fingers open beyond each contact before closing.
+    """
+
+    finger_size: tuple[float, float, float] = (0.02, 0.02, 0.054)
+    finger_tip: float = 0.009
+    palm_size: tuple[float, float, float] = (0.06, 0.2, 0.06)
+    palm_front: float = -0.0434
+    clearance: float = 0.004
+
+    def boxes(self, opening: float | Array) -> tuple[Array, Array]:
+        """Centres ``(..., 3, 3)`` and sizes ``(..., 3, 3)`` of the left finger, right finger
+        and palm boxes in the TCP frame, for finger openings ``opening`` (m, shape ``(...)``)."""
+        opening = np.asarray(opening, dtype=np.float64)
+        fx, fy, fz = self.finger_size
+        px, py, pz = self.palm_size
+        centres = np.zeros((*opening.shape, 3, 3))
+        zf = self.finger_tip - fz / 2.0
+        centres[..., 0, 1] = opening / 2.0 + fy / 2.0
+        centres[..., 1, 1] = -(opening / 2.0 + fy / 2.0)
+        centres[..., 0:2, 2] = zf
+        centres[..., 2, 2] = self.palm_front - pz / 2.0
+        sizes = np.broadcast_to(np.array([[fx, fy, fz], [fx, fy, fz], [px, py, pz]]),
+                                (*opening.shape, 3, 3)).copy()
+        return centres, sizes
+
+
+#: The bundled Panda hand (``assets/robots/panda/panda.urdf``: hand, fingers, TCP 0.1034 m).
+PANDA_HAND = GripperGeometry()
+
+
+@dataclass
+class AntipodalGrasps:
+    """Grasps found by :func:`sample_antipodal`, ``n`` rows, object frame, metres.
+
+    Attributes
+    ----------
+    positions : (n, 3) TCP positions (midpoints of the contacts).
+    quaternions : (n, 4) TCP orientations, scalar first, canonical; columns of
+        the rotation matrix are x, y = closing, z = approach.
+    contacts : (n, 2, 3) the two contact points (``contacts[:, 1] - contacts[:, 0]``
+        is along +y or -y).
+    normals : (n, 2, 3) outward unit face normals at the contacts.
+    widths : (n,) distance between the contacts.
+    openings : (n,) finger opening used in the collision check.
+    """
+
+    positions: Array
+    quaternions: Array
+    contacts: Array
+    normals: Array
+    widths: Array
+    openings: Array
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    def to_pose_data(self, name: str = "grasps") -> PoseData:
+        """The grasp poses as a :class:`~qgmm.data.PoseData` (positions and quaternions)."""
+        return PoseData(positions=self.positions, quaternions=self.quaternions, name=name)
+
+
+def load_mesh(mesh) -> tuple[object, str]:
+    """``(trimesh.Trimesh, name)`` from a Trimesh or a mesh file (STL, OBJ, PLY, ...).
+
+    Raises ``FileNotFoundError`` for a missing file and ``ValueError`` for a
+    file that is not a readable triangle mesh or a mesh without faces.
+    """
+    import trimesh
+
+    if isinstance(mesh, trimesh.Trimesh):
+        name = label = str(mesh.metadata.get("name", "") or "mesh")
+    elif isinstance(mesh, (str, os.PathLike)):
+        path = Path(mesh)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such mesh file")
+        if not path.is_file():
+            raise ValueError(f"{path}: not a file")
+        if path.suffix.lower() not in MESH_EXTENSIONS:
+            raise ValueError(f"{path}: unknown mesh extension {path.suffix!r}; expected one of "
+                             f"{list(MESH_EXTENSIONS)}")
+        try:
+            loaded = trimesh.load(str(path), force="mesh")
+        except Exception as exc:  # trimesh's loaders raise many kinds
+            raise ValueError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})"
+                             ) from None
+        if not isinstance(loaded, trimesh.Trimesh):
+            raise ValueError(f"{path}: does not hold a triangle mesh")
+        mesh, name, label = loaded, path.stem, str(path)
+    else:
+        raise ValueError(f"mesh must be a trimesh.Trimesh or a file path, got "
+                         f"{type(mesh).__name__}")
+    if len(mesh.faces) == 0 or not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{label}: the mesh has no faces or non-finite vertices")
+    if not mesh.area > 0.0:
+        raise ValueError(f"{label}: the mesh has zero surface area")
+    return mesh, name
+
+
+def antipodal_grasps(mesh, n: int, max_width: float = 0.08, friction_deg: float = 15.0,
+                     random_state: int | np.random.Generator | None = None) -> PoseData:
+    """``n`` antipodal grasps of the Panda hand on ``mesh``, as a PoseData in the object frame.
+
+    Parameters
+    ----------
+    mesh : a ``trimesh.Trimesh`` or the path of a mesh file (STL, OBJ, PLY...),
+        in metres. It should be watertight (closed): the check that no finger
+        or palm box is buried in the object needs an inside.
+    n : number of grasps.
+    max_width : largest distance between the contacts (m; Panda hand: 0.08).
+    friction_deg : half-angle of the friction cones (degrees, in (0, 90)).
+    random_state : seed or ``numpy.random.Generator``; the same seed gives the
+        same grasps.
+
+    Returns
+    -------
+    PoseData with ``positions (n, 3)`` (the TCP, midway between the contacts)
+    and ``quaternions (n, 4)`` (scalar first, canonical) of the Panda hand's
+    TCP frame: **z = approach, y = closing direction**, x = y x z. See the
+    module docstring for the algorithm and :func:`sample_antipodal` for the
+    contacts, normals and widths.
+
+    Raises
+    ------
+    ValueError for bad arguments, an unreadable mesh, or when no grasp at all
+    is found (e.g. the object is wider than ``max_width`` everywhere). If only
+    some are found after the sampling budget, a warning says how many and
+    those are returned.
+    """
+    mesh, name = load_mesh(mesh)
+    grasps = sample_antipodal(mesh, n, max_width=max_width, friction_deg=friction_deg,
+                              random_state=random_state)
+    return grasps.to_pose_data(name=f"{name} grasps")
+
+
+def sample_antipodal(mesh, n: int, max_width: float = 0.08, friction_deg: float = 15.0,
+                     random_state: int | np.random.Generator | None = None,
+                     gripper: GripperGeometry = PANDA_HAND, n_angles: int = 16,
+                     margin: float = 0.002, spacing: float = 0.004,
+                     max_rounds: int = 50,
+                     callback: Callable[[int, int], bool | None] | None = None
+                     ) -> AntipodalGrasps:
+    """Like :func:`antipodal_grasps`, returning contacts, normals and widths too.
+
+    Parameters (beyond :func:`antipodal_grasps`)
+    --------------------------------------------
+    gripper : the hand's boxes (default the Panda hand).
+    n_angles : rotations about the closing axis tried per contact pair
+        (equally spaced, with a random offset per pair).
+    margin : the boxes are inflated by this much (m) in the collision check
+        (except the fingers' inner faces), to cover the gaps between the
+        surface samples.
+    spacing : approximate distance (m) between the surface samples used in the
+        collision check (their count is ``area / spacing**2``, at most 50 000,
+        plus the mesh's vertices).
+    max_rounds : sampling rounds before giving up (each tries ``4 n`` pairs, at
+        least 128).
+    callback : ``callback(found, n)`` after each round; ``True`` stops early
+        and returns the grasps found so far.
+    """
+    import trimesh
+
+    mesh, name = load_mesh(mesh)
+    _check_count("n", n, 1)
+    _check_count("n_angles", n_angles, 1)
+    _check_count("max_rounds", max_rounds, 1)
+    for arg, value in (("max_width", max_width), ("margin", margin), ("spacing", spacing)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
+                or not np.isfinite(value) or value < 0 or (arg != "margin" and value == 0):
+            raise ValueError(f"{arg} must be a positive number (metres), got {value!r}")
+    if isinstance(friction_deg, bool) or not isinstance(friction_deg, (int, float, np.number)) \
+            or not 0.0 < friction_deg < 90.0:
+        raise ValueError(f"friction_deg must be in (0, 90) degrees, got {friction_deg!r}")
+    rng = np.random.default_rng(random_state)
+    watertight = bool(mesh.is_watertight)
+    if not watertight:
+        warnings.warn(f"{name}: the mesh is not watertight; the check that no hand box is "
+                      f"buried inside the object is skipped (only surface crossings are "
+                      f"checked)", stacklevel=2)
+    # The exact (float64) intersector, not embree's float32 one: same grasps on every machine.
+    rays = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    cos_mu = float(np.cos(np.deg2rad(friction_deg)))
+    n_surface = int(min(50_000, np.ceil(mesh.area / spacing**2)))
+    surface = np.concatenate([np.asarray(mesh.vertices, dtype=np.float64),
+                              trimesh.sample.sample_surface(mesh, n_surface, seed=rng)[0]])
+    found: list[tuple[Array, ...]] = []
+    have = 0
+    batch = max(128, 4 * int(n))
+    for _ in range(int(max_rounds)):
+        pairs = _contact_pairs(mesh, rays, batch, max_width, cos_mu, rng)
+        if pairs[0].shape[0]:
+            result = _orient(mesh, surface, pairs, max_width, gripper, n_angles, margin,
+                             watertight, rng)
+            if result[0].shape[0]:
+                found.append(result)
+                have += result[0].shape[0]
+        if have >= n or (callback is not None and callback(min(have, int(n)), int(n)) is True):
+            break
+    if have == 0:
+        raise ValueError(f"{name}: no antipodal grasp found with max_width={max_width} m and "
+                         f"friction_deg={friction_deg} (is the object wider than the gripper "
+                         f"everywhere, or not in metres?)")
+    if have < n and not (callback is not None):
+        warnings.warn(f"{name}: found only {have} of {n} grasps after {max_rounds} rounds",
+                      stacklevel=2)
+    cols = [np.concatenate(parts)[:n] for parts in zip(*found, strict=True)]
+    positions, quaternions, contacts, normals, widths, openings = cols
+    return AntipodalGrasps(positions, quaternions, contacts, normals, widths, openings)
+
+
+def _check_count(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _perpendicular_basis(v: Array) -> tuple[Array, Array]:
+    """Unit vectors ``e1, e2`` (N, 3) with ``(e1, e2, v)`` right-handed orthonormal."""
+    helper = np.where(np.abs(v[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(helper, v)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(v, e1)
+
+
+def _contact_pairs(mesh, rays, m: int, max_width: float, cos_mu: float,
+                   rng: np.random.Generator) -> tuple[Array, Array, Array, Array]:
+    """Contacts ``p1, p2`` and outward normals ``n1, n2`` of the antipodal pairs in ``m`` tries."""
+    import trimesh
+
+    p1, face = trimesh.sample.sample_surface(mesh, m, seed=rng)
+    n1 = np.asarray(mesh.face_normals[face], dtype=np.float64)
+    inward = -n1
+    # Uniform direction in the cone of half-angle mu about the inward normal.
+    cos_t = 1.0 - rng.random(m) * (1.0 - cos_mu)
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
+    phi = rng.uniform(0.0, 2.0 * np.pi, m)
+    e1, e2 = _perpendicular_basis(inward)
+    d = (cos_t[:, None] * inward + (sin_t * np.cos(phi))[:, None] * e1
+         + (sin_t * np.sin(phi))[:, None] * e2)
+    eps = 1e-7 * max(1.0, float(mesh.scale))
+    origins = p1 + eps * d
+    tri, ray, loc = rays.intersects_id(origins, d, multiple_hits=True, return_locations=True)
+    dist = np.einsum("ij,ij->i", loc - origins[ray], d[ray])
+    ok = dist > eps
+    tri, ray, loc, dist = tri[ok], ray[ok], loc[ok], dist[ok]
+    order = np.lexsort((dist, ray))
+    first = order[np.r_[True, ray[order][1:] != ray[order][:-1]]] if order.size else order
+    ray, tri, p2 = ray[first], tri[first], loc[first]
+    p1, n1 = p1[ray], n1[ray]
+    n2 = np.asarray(mesh.face_normals[tri], dtype=np.float64)
+    delta = p2 - p1
+    width = np.linalg.norm(delta, axis=1)
+    u = delta / np.maximum(width, 1e-300)[:, None]
+    keep = ((width > 1e-4) & (width <= max_width)
+            & (np.einsum("ij,ij->i", -n1, u) >= cos_mu)
+            & (np.einsum("ij,ij->i", n2, u) >= cos_mu))
+    return p1[keep], p2[keep], n1[keep], n2[keep]
+
+
+def _orient(mesh, surface: Array, pairs, max_width: float, gripper: GripperGeometry,
+            n_angles: int, margin: float, watertight: bool, rng: np.random.Generator
+            ) -> tuple[Array, ...]:
+    """Grasp frames for contact pairs: a random collision-free rotation about the closing axis."""
+    p1, p2, n1, n2 = pairs
+    P = p1.shape[0]
+    triangles = np.asarray(mesh.triangles, dtype=np.float64)                # (F, 3, 3)
+    width = np.linalg.norm(p2 - p1, axis=1)
+    y = (p2 - p1) / width[:, None]
+    flip = rng.random(P) < 0.5          # symmetric hand: +y or -y closes the same grasp
+    y = np.where(flip[:, None], -y, y)
+    centre = 0.5 * (p1 + p2)
+    opening = np.minimum(width + 2.0 * gripper.clearance, max_width)
+    e1, e2 = _perpendicular_basis(y)   # z(theta) = cos e1 + sin e2, x = y x z
+    theta = (rng.uniform(0.0, 2.0 * np.pi, P)[:, None]
+             + 2.0 * np.pi * np.arange(n_angles)[None, :] / n_angles)      # (P, A)
+    free = np.empty((P, n_angles), dtype=bool)
+    chunk = max(1, 2_000_000 // max(1, surface.shape[0] * n_angles))
+    for s in range(0, P, chunk):
+        sl = slice(s, s + chunk)
+        free[sl] = _surface_free(surface, centre[sl], y[sl], e1[sl], e2[sl], theta[sl],
+                                 opening[sl], gripper, margin)
+    # Draw among the free angles in random order; the first whose boxes are not buried wins.
+    keys = np.where(free, rng.random((P, n_angles)), np.inf)
+    order = np.argsort(keys, axis=1)
+    chosen = np.full(P, -1)
+    pending = np.flatnonzero(free.any(axis=1))
+    for attempt in range(n_angles):
+        if pending.size == 0:
+            break
+        j = order[pending, attempt]
+        valid = free[pending, j]
+        pending, j = pending[valid], j[valid]
+        if pending.size == 0:
+            break
+        R = _frames(y[pending], e1[pending], e2[pending], theta[pending, j])
+        centres, sizes = gripper.boxes(opening[pending])                      # (m, 3, 3)
+        # Exact: no triangle of the mesh overlaps a box (separating axes) ...
+        buried = _boxes_hit_mesh(triangles, centre[pending], R, centres, sizes / 2.0)
+        if watertight:  # ... and no box lies wholly inside the object
+            world = centre[pending, None, :] + np.einsum("mij,mbj->mbi", R, centres)
+            buried |= mesh.contains(world.reshape(-1, 3)).reshape(-1, 3).any(axis=1)
+        chosen[pending[~buried]] = j[~buried]
+        pending = pending[buried]
+    ok = chosen >= 0
+    idx = np.flatnonzero(ok)
+    R = _frames(y[idx], e1[idx], e2[idx], theta[idx, chosen[idx]])
+    q = quat.from_matrix(R) if idx.size else np.empty((0, 4))
+    contacts = np.stack([p1[idx], p2[idx]], axis=1)
+    normals = np.stack([n1[idx], n2[idx]], axis=1)
+    return centre[idx], q, contacts, normals, width[idx], opening[idx]
+
+
+def _frames(y: Array, e1: Array, e2: Array, theta: Array) -> Array:
+    """Rotation matrices (m, 3, 3) with columns x = y x z, y, z = cos e1 + sin e2."""
+    z = np.cos(theta)[:, None] * e1 + np.sin(theta)[:, None] * e2
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=2)
+
+
+def _surface_free(surface: Array, centre: Array, y: Array, e1: Array, e2: Array,
+                  theta: Array, opening: Array, gripper: GripperGeometry, margin: float
+                  ) -> NDArray[np.bool_]:
+    """``(P, A)``: no surface point inside the inflated finger/palm boxes at angle ``theta``."""
+    # float32 is ample here (sub-micrometre on objects below a few metres) and twice as fast.
+    r = (surface[None, :, :] - centre[:, None, :]).astype(np.float32)    # (P, S, 3)
+    ry = np.einsum("psj,pj->ps", r, y.astype(np.float32))
+    a = np.einsum("psj,pj->ps", r, e1.astype(np.float32))
+    b = np.einsum("psj,pj->ps", r, e2.astype(np.float32))
+    c = np.cos(theta).astype(np.float32)[:, :, None]                     # (P, A, 1)
+    s = np.sin(theta).astype(np.float32)[:, :, None]
+    # z = r . (c e1 + s e2); x = r . (y x z) = r . (c e2 - s e1)  since y x e1 = e2, y x e2 = -e1
+    rz = c * a[:, None, :] + s * b[:, None, :]                             # (P, A, S)
+    rx = c * b[:, None, :] - s * a[:, None, :]
+    fx, fy, fz = gripper.finger_size
+    px, py, pz = gripper.palm_size
+    inner = (opening / 2.0)[:, None, None]
+    in_x = np.abs(rx) <= fx / 2.0 + margin
+    in_z = (rz >= gripper.finger_tip - fz - margin) & (rz <= gripper.finger_tip + margin)
+    ay = np.abs(ry)[:, None, :]
+    in_y = (ay > inner) & (ay <= inner + fy + margin)
+    hit = in_x & in_z & in_y
+    palm = ((np.abs(rx) <= px / 2.0 + margin) & (ay <= py / 2.0 + margin)
+            & (rz >= gripper.palm_front - pz - margin) & (rz <= gripper.palm_front + margin))
+    return ~(hit | palm).any(axis=2)
+
+
+def _boxes_hit_mesh(triangles: Array, origin: Array, R: Array, centres: Array, half: Array,
+                    tol: float = 1e-9) -> NDArray[np.bool_]:
+    """``(m,)``: does any triangle ``(F, 3, 3)`` overlap any of the boxes of frame ``m``?
+
+    Box ``b`` of frame ``m`` has centre ``centres[m, b]`` and half sizes
+    ``half[m, b]`` along the axes of the frame ``(origin[m], R[m])``. The
+    separating-axis test of a triangle against an axis-aligned box (box axes,
+    triangle normal, the 9 cross products of box axes and triangle edges);
+    boxes that only touch a triangle (within ``tol``) do not count.
+    """
+    m = origin.shape[0]
+    out = np.zeros(m, dtype=bool)
+    F = triangles.shape[0]
+    chunk = max(1, 400_000 // max(1, F))
+    for s in range(0, m, chunk):
+        sl = slice(s, s + chunk)
+        # Triangle vertices in each frame: (c, F, 3 vertices, 3 coordinates).
+        local = np.einsum("cji,fvj->cfvi", R[sl], triangles) \
+            - np.einsum("cji,cj->ci", R[sl], origin[sl])[:, None, None, :]
+        hit = np.zeros(local.shape[:2], dtype=bool)
+        for b in range(centres.shape[1]):
+            v = local - centres[sl, b][:, None, None, :]
+            hit |= _triangle_box_overlap(v, half[sl, b][:, None, :], tol)
+        out[sl] = hit.any(axis=1)
+    return out
+
+
+def _triangle_box_overlap(v: Array, h: Array, tol: float) -> NDArray[np.bool_]:
+    """Akenine-Moeller's test: triangles ``v (..., 3, 3)`` vs boxes ``[-h, h]`` (``h (..., 3)``)."""
+    sep = ((v.min(axis=-2) >= h - tol) | (v.max(axis=-2) <= -h + tol)).any(axis=-1)
+    v0, v1, v2 = v[..., 0, :], v[..., 1, :], v[..., 2, :]
+    edges = (v1 - v0, v2 - v1, v0 - v2)
+    normal = np.cross(edges[0], edges[1])
+    radius = np.einsum("...i,...i->...", h, np.abs(normal))
+    sep |= np.abs(np.einsum("...i,...i->...", normal, v0)) >= radius - tol * np.linalg.norm(
+        normal, axis=-1)
+    for f in edges:
+        for i in range(3):
+            axis = np.zeros_like(f)           # e_i x f
+            j, k = (i + 1) % 3, (i + 2) % 3
+            axis[..., j] = -f[..., k]
+            axis[..., k] = f[..., j]
+            p = np.stack([np.einsum("...i,...i->...", axis, w) for w in (v0, v1, v2)], axis=-1)
+            r = np.einsum("...i,...i->...", h, np.abs(axis))
+            scale = tol * np.linalg.norm(axis, axis=-1)
+            degenerate = ~(np.abs(axis).sum(axis=-1) > 0)
+            sep |= ~degenerate & ((p.min(axis=-1) >= r - scale) | (p.max(axis=-1) <= -r + scale))
+    return ~sep
