@@ -15,6 +15,7 @@ from . import quaternion
 from .gaussian import RegularizationWarning
 from .io import load
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
+from .reach import reachable_grasps
 from .regression import Regression
 from .space import Space
 
@@ -28,5 +29,6 @@ __all__ = [
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "reachable_grasps",
 ]
 __version__ = "0.1.0"
