@@ -4,6 +4,8 @@
     qgmm info model.json
     qgmm sample model.json N --out poses.csv
     qgmm reachable robot.urdf N --out samples.npz [--link LINK]
+    qgmm grasps OBJECT_OR_MESH --n 5000 --out grasps.csv
+    qgmm reach REACH_MODEL GRASP_MODEL --object-pose x y z qw qx qy qz [--robot panda|URDF]
 
 ``DATA`` is any pose file :func:`qgmm.data.load_poses` reads (CSV, TUM, NPZ)
 or the name of a bundled dataset (``demos``, ``full_turn``, ``panda_reachable``).
@@ -88,6 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--link", default=None, help="link (default: the robot's default link)")
     r.add_argument("--seed", type=_seed, default=0)
     r.add_argument("--quiet", "-q", action="store_true")
+    _grasp_parsers(sub)
     return p
 
 
@@ -347,8 +350,161 @@ def _cmd_reachable(args) -> int:
     return 0
 
 
+# ------------------------------------------------- grasps and reach (grasping)
+def _grasp_parsers(sub) -> None:
+    g = sub.add_parser("grasps", help="sample antipodal Panda-hand grasps of an object",
+                       description="Antipodal grasps of the Panda hand on a bundled object "
+                                   "(mug, box, bottle) or a mesh file (STL, OBJ, PLY), as TCP "
+                                   "poses in the object frame (z = approach, y = closing).")
+    g.add_argument("object", metavar="OBJECT_OR_MESH",
+                   help="a bundled object name or a mesh file (metres)")
+    g.add_argument("--n", type=_positive_int, default=5000, help="number of grasps")
+    g.add_argument("--out", "-o", required=True, help="pose file to write (.csv, .npz)")
+    g.add_argument("--max-width", type=_positive_float, default=0.08,
+                   help="largest contact distance in metres (default 0.08)")
+    g.add_argument("--friction", type=_positive_float, default=15.0,
+                   help="friction cone half-angle in degrees (default 15)")
+    g.add_argument("--seed", type=_seed, default=0)
+    g.add_argument("--quiet", "-q", action="store_true")
+
+    r = sub.add_parser("reach", help="which grasps of an object at a pose can the robot reach",
+                       description="For an object at a world pose, the probability that a "
+                                   "grasp of each grasp-model component is in the reach model's "
+                                   "reachable space, and the best grasp (with its joint vector "
+                                   "when --robot is given).")
+    r.add_argument("reach_model", metavar="REACH_MODEL", help="model file of the reachable space")
+    r.add_argument("grasp_model", metavar="GRASP_MODEL", help="model file of the grasps "
+                   "(object frame)")
+    r.add_argument("--object-pose", type=float, nargs=7, required=True,
+                   metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
+                   help="object position (m) and orientation quaternion, scalar first")
+    r.add_argument("--robot", default=None, metavar="panda|URDF",
+                   help="the robot of the reach model ('panda' for the bundled arm): solve IK "
+                        "for the best grasp")
+    r.add_argument("--link", default=None, help="IK link (default: the robot's default link)")
+    r.add_argument("--level", type=_positive_float, default=0.01,
+                   help="reachable: reach log-density above this quantile (default 0.01)")
+    r.add_argument("--reach-data", default=None, metavar="FILE",
+                   help="the reach model's training poses, for the threshold (default: "
+                        "samples from the model)")
+    r.add_argument("--samples", type=_positive_int, default=2000,
+                   help="Monte Carlo draws (default 2000)")
+    r.add_argument("--seed", type=_seed, default=0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _cmd_grasps(args) -> int:
+    from .assets import list_objects
+    from .data import save_poses
+    from .grasps import sample_antipodal
+
+    objects = list_objects() if not Path(args.object).exists() else {}
+    source = objects.get(args.object, Path(args.object))
+    if args.friction >= 90.0:
+        raise UsageError(f"--friction must be below 90 degrees, got {args.friction}")
+    if Path(args.out).suffix.lower() not in (".csv", ".npz"):
+        raise UsageError(f"--out: write grasps as .csv or .npz, got {args.out!r}")
+    t0 = time.perf_counter()
+
+    def progress(found: int, total: int) -> None:
+        if not args.quiet:
+            _err(f"{found}/{total} grasps ({time.perf_counter() - t0:.1f} s)")
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            grasps = sample_antipodal(source, args.n, max_width=args.max_width,
+                                      friction_deg=args.friction, random_state=args.seed,
+                                      callback=progress)
+        except KeyboardInterrupt:
+            _err("qgmm: aborted; nothing written")
+            return 130
+    for w in caught:
+        _err(f"qgmm: warning: {w.message}")
+    if len(grasps) < args.n:
+        _err(f"qgmm: warning: found only {len(grasps)} of {args.n} grasps")
+    data = grasps.to_pose_data(name=f"{Path(str(source)).stem} grasps")
+    save_poses(args.out, data)
+    print(f"wrote {args.out}: {len(data)} grasps of {source} (object frame; z = approach, "
+          f"y = closing; widths {grasps.widths.min() * 1000:.1f}-"
+          f"{grasps.widths.max() * 1000:.1f} mm; {time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _cmd_reach(args) -> int:
+    from . import quaternion as quat
+    from .io import load
+    from .reach import reachable_grasps
+
+    if not 0.0 < args.level < 1.0:
+        raise UsageError(f"--level must be a quantile in (0, 1), got {args.level}")
+    reach, grasp = load(args.reach_model), load(args.grasp_model)
+    pose = np.asarray(args.object_pose, dtype=np.float64)
+    reach_data = None
+    if args.reach_data is not None:
+        from .data import load_poses
+
+        reach_data = load_poses(_resolve_data(args.reach_data)).to_array(reach.space)
+    res = reachable_grasps(reach, grasp, pose[:3], pose[3:], level=args.level,
+                           n_samples=args.samples, random_state=args.seed,
+                           reach_data=reach_data)
+    moved = res.grasp_model
+    pos_cols = moved.space.columns("position")
+    rot_cols = moved.space.columns(moved.space.quaternion_names[0])
+    print(f"object at x y z = {pose[0]:.4f} {pose[1]:.4f} {pose[2]:.4f} m, "
+          f"q = {' '.join(f'{v:.4f}' for v in quat.canonical(pose[3:] / np.linalg.norm(pose[3:])))}"
+          f"; reachable: reach log-density > {res.threshold:.3f} (the {args.level:g} quantile"
+          f" of the reach model's {'training data' if reach_data is not None else 'samples'})")
+    print(f"{'component':>9}  {'weight':>6}  {'P(reachable)':>12}  {'+-':>5}  "
+          f"{'mean x':>8} {'mean y':>8} {'mean z':>8}  mean approach (z axis)")
+    for k in range(moved.n_components):
+        m = moved.means_[k]
+        z = quat.to_matrix(m[rot_cols])[:, 2]
+        print(f"{k:>9}  {moved.weights_[k]:6.3f}  {res.per_component[k]:12.3f}  "
+              f"{res.standard_error[k]:5.3f}  " + " ".join(f"{v:8.4f}" for v in m[pos_cols])
+              + "  " + " ".join(f"{v:+.3f}" for v in z))
+    print(f"overall reachable fraction: {res.fraction:.3f} +- {res.fraction_error:.3f} "
+          f"({res.n_samples} draws per component)")
+    state = "reachable" if res.best_reachable else "NOT reachable (no reachable draw; nearest)"
+    print(f"best grasp ({state}, component {res.best_component}): x y z = "
+          + " ".join(f"{v:.4f}" for v in res.best_position) + "  q = "
+          + " ".join(f"{v:.4f}" for v in res.best_quaternion))
+    if args.robot is not None:
+        from .assets import default_robot
+        from .robot import Robot
+
+        path = default_robot() if args.robot == "panda" else Path(args.robot)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = Robot.from_urdf(path, load_meshes=False)
+        link = args.link or robot.default_link
+        if link not in robot.link_names:
+            raise UsageError(f"--link: unknown link {link!r}; {robot.name} has "
+                             f"{', '.join(robot.link_names)}")
+        ik = robot.ik(res.best_position, res.best_quaternion, link=link, n_starts=8,
+                      random_state=args.seed, position_tol=2e-3, angle_tol=2.0)
+        joints = " ".join(f"{v:.4f}" for v in np.atleast_1d(ik.q))
+        print(f"IK ({robot.name}:{link}): {'success' if bool(ik.success) else 'FAILED'}, "
+              f"position error {float(ik.position_error) * 1000:.2f} mm, angle error "
+              f"{float(ik.angle_error):.2f} deg; joints ({', '.join(robot.joint_names)}) = "
+              f"{joints}")
+    return 0
+
+
+_GRASP_COMMANDS = {"grasps": _cmd_grasps, "reach": _cmd_reach}
+
+
 _COMMANDS = {"fit": _cmd_fit, "info": _cmd_info, "sample": _cmd_sample,
-             "reachable": _cmd_reachable}
+             "reachable": _cmd_reachable, **_GRASP_COMMANDS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

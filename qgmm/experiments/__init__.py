@@ -3,6 +3,7 @@
     python -m qgmm.experiments rotation  [--quick] [--out DIR] [--seeds 0 1 2]
     python -m qgmm.experiments reachable [--quick] [--out DIR] [--samples 1000000]
     python -m qgmm.experiments motion    [--quick] [--out DIR]
+    python -m qgmm.experiments grasping  [--quick] [--out DIR]
 
 Each compares :class:`qgmm.QGMM` with the Euclidean baselines of
 :mod:`qgmm.baselines` under identical EM settings, prints its tables and
@@ -21,7 +22,8 @@ from .common import Result, write_result
 __all__ = ["EXPERIMENTS", "run", "Result"]
 
 #: Experiment name -> module (imported on use).
-EXPERIMENTS = {"rotation": "rotation", "reachable": "reachable", "motion": "motion"}
+EXPERIMENTS = {"rotation": "rotation", "reachable": "reachable", "motion": "motion",
+               "grasping": "grasping"}
 
 
 def module(name: str):
