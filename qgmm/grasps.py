@@ -252,6 +252,7 @@ def sample_antipodal(mesh, n: int, max_width: float = 0.08, friction_deg: float 
                               trimesh.sample.sample_surface(mesh, n_surface, seed=rng)[0]])
     found: list[tuple[Array, ...]] = []
     have = 0
+    cancelled = False
     batch = max(128, 4 * int(n))
     for _ in range(int(max_rounds)):
         pairs = _contact_pairs(mesh, rays, batch, max_width, cos_mu, rng)
@@ -261,13 +262,16 @@ def sample_antipodal(mesh, n: int, max_width: float = 0.08, friction_deg: float 
             if result[0].shape[0]:
                 found.append(result)
                 have += result[0].shape[0]
-        if have >= n or (callback is not None and callback(min(have, int(n)), int(n)) is True):
+        if callback is not None and callback(min(have, int(n)), int(n)) is True:
+            cancelled = True
+            break
+        if have >= n:
             break
     if have == 0:
         raise ValueError(f"{name}: no antipodal grasp found with max_width={max_width} m and "
                          f"friction_deg={friction_deg} (is the object wider than the gripper "
                          f"everywhere, or not in metres?)")
-    if have < n and not (callback is not None):
+    if have < n and not cancelled:
         warnings.warn(f"{name}: found only {have} of {n} grasps after {max_rounds} rounds",
                       stacklevel=2)
     cols = [np.concatenate(parts)[:n] for parts in zip(*found, strict=True)]

@@ -1,0 +1,111 @@
+"""The qgmm grasps / qgmm reach subcommands."""
+
+import numpy as np
+import pytest
+
+from qgmm import QGMM, Space, load, reachable_grasps
+from qgmm.assets import asset_path, default_robot, object_grasps
+from qgmm.cli import main
+from qgmm.data import load_poses
+from qgmm.grasps import antipodal_grasps
+from qgmm.robot import Robot
+
+SPACE = Space(position=3, orientation="quaternion")
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_grasps_of_a_bundled_object_and_a_mesh_file(tmp_path, capsys):
+    out_path = tmp_path / "g.csv"
+    code, out, err = run(capsys, "grasps", "box", "--n", 30, "--out", out_path, "--seed", 4)
+    assert code == 0, err
+    data = load_poses(out_path)
+    ref = antipodal_grasps(asset_path("objects/box.ply"), 30, random_state=4)
+    assert np.array_equal(data.positions, ref.positions)
+    assert np.array_equal(data.quaternions, ref.quaternions)
+    assert "30 grasps" in out and "z = approach" in out and "grasps (" in err
+    import trimesh
+
+    mesh = tmp_path / "cyl.stl"
+    trimesh.creation.cylinder(radius=0.02, height=0.1).export(mesh)
+    code, out, err = run(capsys, "grasps", mesh, "--n", 10, "--out", tmp_path / "c.npz",
+                         "--quiet")
+    assert code == 0, err and err == ""
+    assert len(load_poses(tmp_path / "c.npz")) == 10
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["grasps", "teapot", "--out", "x.csv"], "teapot"),
+    (["grasps", "box", "--n", "0", "--out", "x.csv"], "positive integer"),
+    (["grasps", "box", "--friction", "95", "--out", "x.csv"], "below 90"),
+    (["grasps", "box", "--max-width", "-1", "--out", "x.csv"], "positive number"),
+    (["grasps", "box", "--out", "x.tum"], ".csv or .npz"),
+])
+def test_grasps_bad_arguments(argv, match, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and match in err and err.count("\n") == 1
+    assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.fixture(scope="module")
+def model_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("models")
+    reach_X = load_poses(asset_path("datasets/panda_reachable.npz")).to_array(SPACE)[:6000]
+    QGMM(SPACE, 6, random_state=0, max_iter=300).fit(reach_X).save(folder / "reach.json")
+    grasps = load_poses(object_grasps("box")).to_array(SPACE)
+    QGMM(SPACE, 3, random_state=0).fit(grasps).save(folder / "grasp.json")
+    return folder / "reach.json", folder / "grasp.json"
+
+
+def test_reach_table_and_best_grasp_with_ik(model_files, capsys):
+    reach_path, grasp_path = model_files
+    pose = [0.5, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0]
+    code, out, err = run(capsys, "reach", reach_path, grasp_path, "--object-pose", *pose,
+                         "--robot", "panda", "--seed", 2)
+    assert code == 0, err
+    ref = reachable_grasps(load(reach_path), load(grasp_path), pose[:3], pose[3:],
+                           random_state=2)
+    lines = out.splitlines()
+    table = [line.split() for line in lines if line.split() and line.split()[0].isdigit()]
+    assert len(table) == 3
+    for k, row in enumerate(table):
+        assert float(row[2]) == pytest.approx(ref.per_component[k], abs=5e-4)
+    assert f"overall reachable fraction: {ref.fraction:.3f}" in out
+    best = next(line for line in lines if line.startswith("best grasp"))
+    assert " ".join(f"{v:.4f}" for v in ref.best_position) in best
+    ik_line = next(line for line in lines if line.startswith("IK ("))
+    joints = np.array([float(v) for v in ik_line.split("=")[-1].split()])
+    assert joints.shape == (7,)
+    if "success" in ik_line:  # the joint vector puts the TCP on the best grasp
+        robot = Robot.from_urdf(default_robot(), load_meshes=False)
+        p, _ = robot.fk(joints)
+        assert np.linalg.norm(p - ref.best_position) < 2e-3 + 1e-4  # 4-decimal printing
+
+
+def test_reach_far_away(model_files, capsys):
+    reach_path, grasp_path = model_files
+    code, out, err = run(capsys, "reach", reach_path, grasp_path, "--object-pose",
+                         5, 5, 5, 1, 0, 0, 0)
+    assert code == 0, err
+    assert "overall reachable fraction: 0.000" in out and "NOT reachable" in out
+
+
+def test_reach_bad_arguments(model_files, capsys, tmp_path):
+    reach_path, grasp_path = model_files
+    for argv, match in [
+        (["reach", reach_path, grasp_path, "--object-pose", 0, 0, 0], "expected 7 argument"),
+        (["reach", reach_path, grasp_path, "--object-pose", 0, 0, 0, 0, 0, 0, 0], "quaternion"),
+        (["reach", reach_path, grasp_path, "--object-pose", 0, 0, 0, 1, 0, 0, 0,
+          "--level", 2], "level"),
+        (["reach", tmp_path / "none.json", grasp_path, "--object-pose", 0, 0, 0, 1, 0, 0, 0],
+         "none.json"),
+        (["reach", reach_path, grasp_path, "--object-pose", 0, 0, 0, 1, 0, 0, 0,
+          "--robot", "panda", "--link", "nolink"], "nolink"),
+    ]:
+        code, out, err = run(capsys, *argv)
+        assert code == 2 and match in err, (argv, err)
