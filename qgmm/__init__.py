@@ -16,6 +16,7 @@ from .gaussian import RegularizationWarning
 from .io import load
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
 from .product import product
+from .reach import reachable_grasps
 from .regression import Regression
 from .space import Space
 
@@ -30,5 +31,6 @@ __all__ = [
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "reachable_grasps",
 ]
 __version__ = "0.1.0"
