@@ -14,6 +14,7 @@ orientations are world-frame rotation vectors in radians. See ``docs/method.md``
 from . import quaternion
 from .gaussian import RegularizationWarning
 from .io import load
+from .kernels import set_backend
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
 from .regression import Regression
 from .space import Space
@@ -28,5 +29,6 @@ __all__ = [
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "set_backend",
 ]
 __version__ = "0.1.0"

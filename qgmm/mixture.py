@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import gaussian
+from . import gaussian, kernels
 from . import quaternion as quat
 from .space import Space
 from .tangent import Charts, exp_at
@@ -343,26 +343,40 @@ class QGMM:
         stats = _MomentStats(space, K)
         ll_sum = 0.0
         worst = _WorstSamples(K)
-        for sl in self._chunks(N):
-            XT = np.ascontiguousarray(X[sl].T)
-            r, log_norm = estep(XT)
-            if stored is not None:
-                stored[:, sl] = r
-            w = weights[sl]
-            ll_sum += float(w @ log_norm)
-            stats.add_first(XT, r * w)
-            worst.add(log_norm, sl.start)
+        fused = kernels.compiled()  # numba kernels, or None for the numpy path below
+        if fused is not None:
+            ll_sum, stored, log_norm = fused.em_first_pass(space, estep, X, weights, stats,
+                                                           stored is not None)
+            worst.add(log_norm, 0)
+        else:
+            for sl in self._chunks(N):
+                XT = np.ascontiguousarray(X[sl].T)
+                r, log_norm = estep(XT)
+                if stored is not None:
+                    stored[:, sl] = r
+                w = weights[sl]
+                ll_sum += float(w @ log_norm)
+                stats.add_first(XT, r * w)
+                worst.add(log_norm, sl.start)
         total = float(weights.sum())
         if stored is not None:
             def resp(sl):
                 return stored[:, sl]
+        elif fused is not None:
+            def resp(sl):
+                return fused.responsibilities(space, estep, X[sl])[0]
         else:
             def resp(sl):
                 return estep(np.ascontiguousarray(X[sl].T))[0]
         new_pi, new_means, dead = stats.means(total)
         for _ in range(self.karcher_steps):
             new_means = self._karcher_step(X, weights, resp, new_means, dead)
-        new_covs = self._covariances(X, weights, resp, new_means, stats.nk)
+        if fused is not None:
+            second = fused.em_second_moments(space, X, weights, new_means, self.covariance_type,
+                                             stored, estep)
+            new_covs = self._finish_covariances(second, stats.nk)
+        else:
+            new_covs = self._covariances(X, weights, resp, new_means, stats.nk)
         if dead.any():
             new_pi, new_means, new_covs = self._reseed(X, dead, worst, new_pi, new_means, new_covs)
         return ll_sum / total, (new_pi, new_means, new_covs)
@@ -381,10 +395,14 @@ class QGMM:
                 second += np.einsum("kdn,kdn->kd", weighted, Z)
             else:
                 second += np.matmul(weighted, np.swapaxes(Z, 1, 2))
+        return self._finish_covariances(second, nk)
+
+    def _finish_covariances(self, second, nk) -> Array:
+        """Σ_k from the weighted second moments ``(K, D, D)`` or ``(K, D)`` and ``N_k``."""
         safe_nk = np.maximum(nk, 1e-300)
-        if diag:
+        if self.covariance_type == "diag":
             return second / safe_nk[:, None] + self.reg_covar
-        return second / safe_nk[:, None, None] + self.reg_covar * np.eye(D)
+        return second / safe_nk[:, None, None] + self.reg_covar * np.eye(second.shape[1])
 
     def _karcher_step(self, X, weights, resp, means, dead) -> Array:
         space = self.space
@@ -424,6 +442,10 @@ class QGMM:
     def _mean_log_likelihood(self, X, weights, params) -> float:
         pi, means, covs = params
         estep = self._scorer(pi, means, gaussian.precision_cholesky(covs, self.covariance_type))
+        fused = kernels.compiled()
+        if fused is not None:
+            values = fused.log_likelihood(self.space, estep, X)
+            return float(weights @ values) / float(weights.sum())
         total = 0.0
         for sl in self._chunks(X.shape[0]):
             total += float(weights[sl] @ estep(np.ascontiguousarray(X[sl].T))[1])
@@ -494,6 +516,9 @@ class QGMM:
     def _log_joint_all(self, X: Array) -> Array:
         self._check_fitted()
         estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
+        fused = kernels.compiled()
+        if fused is not None:
+            return fused.log_joint(self.space, estep, X)
         out = np.empty((self.n_components, X.shape[0]))
         for sl in self._chunks(X.shape[0]):
             out[:, sl] = estep.log_joint(np.ascontiguousarray(X[sl].T))
@@ -502,7 +527,13 @@ class QGMM:
     def score_samples(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Log density of each sample, ``(N,)``, w.r.t. the tangent coordinates
         (Lebesgue measure on the Euclidean columns and on rotation vectors)."""
-        return gaussian.normalize_log_in_place(self._log_joint_all(self._validate(X)))
+        X = self._validate(X)
+        fused = kernels.compiled()
+        if fused is not None:  # log-sum-exp in the kernel: no (K, N) array
+            self._check_fitted()
+            estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
+            return fused.log_likelihood(self.space, estep, X)
+        return gaussian.normalize_log_in_place(self._log_joint_all(X))
 
     def score(self, X: ArrayLike | Mapping[str, ArrayLike],
               sample_weight: ArrayLike | None = None) -> float:

@@ -33,6 +33,7 @@ class Charts:
 
     def __init__(self, space: Space, means: Array, names: Sequence[str] | None = None) -> None:
         self.names = space.names if names is None else tuple(names)
+        self.means = means  # (K, a) ambient means of these variables (for compiled kernels)
         self.K = means.shape[0]
         self.blocks: list[tuple[bool, int, int, int, Array]] = []  # quat?, a, t, d, data
         a = t = 0

@@ -1,0 +1,151 @@
+"""Compute backends: the pure-numpy code paths (default, and the reference) or fused numba kernels.
+
+The numba kernels (``pip install 'qgmm[fast]'``) fuse the per-sample work of
+EM, scoring, regression and forward kinematics into one compiled pass; the
+results equal the numpy path to rounding (the tests check 1e-10).
+
+Choose the backend with :func:`set_backend` (also a context manager) or the
+environment variable ``QGMM_BACKEND`` (``auto``, ``numba`` or ``numpy``, read
+once at the first use). ``"auto"`` (the default) uses numba when it imports.
+
+Nothing here imports numba until a kernel is first needed, so ``import qgmm``
+stays fast; compiled kernels are cached on disk (``cache=True``) next to the
+package, or under ``$XDG_CACHE_HOME/qgmm/numba`` (default ``~/.cache``) when
+the package directory is read-only (a wheel in a system prefix). Call
+:func:`warm_up` (e.g. in a background thread at application start) to compile
+or load every kernel before the first fit.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+__all__ = ["BACKENDS", "available", "get_backend", "set_backend", "warm_up", "compiled"]
+
+BACKENDS = ("auto", "numba", "numpy")
+_MISSING = "the numba backend needs the optional extra: pip install 'qgmm[fast]'"
+
+_state: dict = {"backend": None, "numba": None, "error": None}
+_import_lock = threading.Lock()
+#: Serialises calls into parallel kernels: numba's fallback ``workqueue``
+#: threading layer aborts the process on concurrent parallel calls.
+call_lock = threading.RLock()
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "qgmm" / "numba"
+
+
+def _configure_cache() -> None:
+    """Point ``NUMBA_CACHE_DIR`` at a user cache dir when the package dir is not writable."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    here = Path(__file__).resolve().parent
+    if os.access(here, os.W_OK):
+        return
+    target = _cache_dir()
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # numba then falls back to its own user-wide locator
+    os.environ["NUMBA_CACHE_DIR"] = str(target)
+
+
+def _import_numba():
+    """The numba module, or None (the reason is kept for error messages)."""
+    with _import_lock:
+        if _state["numba"] is None and _state["error"] is None:
+            _configure_cache()
+            try:
+                import numba
+            except ImportError as exc:  # also numba's own "numpy version not supported"
+                _state["error"] = f"{_MISSING} ({exc})"
+            else:
+                _state["numba"] = numba
+    return _state["numba"]
+
+
+def available() -> bool:
+    """Whether numba imports (so that the ``"numba"`` backend can be used)."""
+    return _import_numba() is not None
+
+
+def _check(name: str) -> str:
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    if name == "numba" and not available():
+        raise ValueError(_state["error"] or _MISSING)
+    return name
+
+
+def _requested() -> str:
+    if _state["backend"] is None:
+        name = os.environ.get("QGMM_BACKEND", "auto").strip().lower() or "auto"
+        if name not in BACKENDS:
+            raise ValueError(f"QGMM_BACKEND must be one of {BACKENDS}, got {name!r}")
+        _state["backend"] = name
+    return _state["backend"]
+
+
+def get_backend() -> str:
+    """The backend in use: ``"numba"`` or ``"numpy"`` (``"auto"`` resolved)."""
+    name = _requested()
+    if name == "auto":
+        return "numba" if available() else "numpy"
+    if name == "numba" and not available():
+        raise ValueError(_state["error"] or _MISSING)
+    return name
+
+
+class _Restore:
+    """Returned by :func:`set_backend`; restores the previous choice when used as a context."""
+
+    def __init__(self, previous: str) -> None:
+        self.previous = previous
+
+    def __enter__(self) -> _Restore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _state["backend"] = self.previous
+
+
+def set_backend(name: str) -> _Restore:
+    """Select ``"auto"``, ``"numba"`` or ``"numpy"`` for all later computations.
+
+    Takes effect at once; as a context manager (``with qgmm.set_backend("numpy"):``)
+    the previous choice comes back on exit. ``"numba"`` raises ValueError when
+    numba does not import.
+    """
+    previous = _requested()
+    _state["backend"] = _check(name)
+    return _Restore(previous)
+
+
+def compiled():
+    """The numba kernel module when the numba backend is in use, else None (numpy path)."""
+    if get_backend() != "numba":
+        return None
+    from . import _numba_kernels
+
+    return _numba_kernels
+
+
+def warm_up() -> float:
+    """Compile (or load from the on-disk cache) every numba kernel; returns seconds taken.
+
+    Safe to call from a background thread; a no-op returning 0.0 when numba is
+    not available.
+    """
+    import time
+
+    if not available():
+        return 0.0
+    start = time.perf_counter()
+    from . import _numba_kernels
+
+    _numba_kernels.warm_up()
+    return time.perf_counter() - start

@@ -1,0 +1,227 @@
+"""Python entry points of the numba backend: qgmm objects in, numpy arrays out.
+
+Every function mirrors one numpy code path (named in its docstring) and
+returns the same quantities, so the callers only choose where to get them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _codegen, call_lock
+from . import _em_numba as em
+
+
+class _Layout:
+    """Integer description of a ``Space`` (or a subset of its variables) for the kernels."""
+
+    def __init__(self, space, names=None) -> None:
+        names = space.names if names is None else tuple(names)
+        kinds, aoff, toff, dims, ecols, qcols = [], [], [], [], [], []
+        variables = []
+        a = t = 0
+        for v in names:
+            d = space.dim(v)
+            quat = space.is_quaternion(v)
+            variables.append((quat, a, t, d))
+            kinds.append(1 if quat else 0)
+            aoff.append(a)
+            toff.append(t)
+            dims.append(d)
+            if quat:
+                qcols.append(a)
+            else:
+                ecols.extend(range(a, a + d))
+            a += d
+            t += 3 if quat else d
+        as_int = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+        self.kinds, self.aoff, self.toff, self.dims = map(as_int, (kinds, aoff, toff, dims))
+        self.ecols, self.qcols = as_int(ecols), as_int(qcols)
+        self.tangent_dim = t
+        self.ambient_dim = a
+        self.variables = tuple(variables)
+
+    def args(self):
+        return self.kinds, self.aoff, self.toff, self.dims
+
+    def specialised(self, diag: bool, pairs: int):
+        """The generated kernels for this layout, or None for the generic ones.
+
+        Generated kernels compile per layout (seconds), so they are used once
+        loaded (``warm_up`` loads the pose space's) or for work of at least
+        ``SPECIALISE_MIN_PAIRS`` sample-component pairs; the generic kernels
+        (compiled once for all layouts) take small problems and spaces wider
+        than ``MAX_UNROLLED_DIM``.
+        """
+        if self.tangent_dim > _codegen.MAX_UNROLLED_DIM:
+            return None
+        if pairs < SPECIALISE_MIN_PAIRS and not _codegen.loaded(self.variables, diag):
+            return None
+        return _codegen.module(self.variables, diag)
+
+
+_layouts: dict = {}
+#: Sample-component pairs from which a layout's specialised kernels are generated and compiled.
+SPECIALISE_MIN_PAIRS = 1 << 18
+
+
+def layout(space, names=None) -> _Layout:
+    key = (space, None if names is None else tuple(names))
+    found = _layouts.get(key)
+    if found is None:
+        if len(_layouts) > 64:
+            _layouts.clear()
+        found = _layouts[key] = _Layout(space, names)
+    return found
+
+
+def _prec3(prec: np.ndarray, covariance_type: str) -> np.ndarray:
+    """Precision Cholesky factors as ``(K, D, D)`` (diagonal matrices for ``"diag"``)."""
+    if covariance_type == "diag":
+        K, D = prec.shape
+        full = np.zeros((K, D, D))
+        full[:, np.arange(D), np.arange(D)] = prec
+        return full
+    return np.ascontiguousarray(prec, dtype=np.float64)
+
+
+def _estep_args(estep):
+    """(means, prec (K, D, D), diag, log_det, log_pi) of a ``qgmm.mixture._EStep``."""
+    diag = estep.covariance_type == "diag"
+    return (np.ascontiguousarray(estep.charts.means, dtype=np.float64),
+            _prec3(estep.prec, estep.covariance_type), diag,
+            np.ascontiguousarray(estep.log_det, dtype=np.float64),
+            np.ascontiguousarray(estep.log_pi, dtype=np.float64))
+
+
+def _rows(X) -> np.ndarray:
+    return np.ascontiguousarray(X, dtype=np.float64)
+
+
+# ------------------------------------------------------------------- EM
+def em_first_pass(space, estep, X, weights, stats, store: bool):
+    """Pass 1 of ``QGMM._em_step``: fills ``stats`` (a ``_MomentStats``) as its chunk loop would.
+
+    Returns ``(sum_n w_n log p(x_n), responsibilities (K, N) or None, log p (N,))``.
+    """
+    lay = layout(space)
+    X = _rows(X)
+    means, prec, diag, log_det, log_pi = _estep_args(estep)
+    N, K = X.shape[0], means.shape[0]
+    resp = np.empty((K, N)) if store else np.empty((1, 1))
+    log_norm = np.empty(N)
+    gen = lay.specialised(diag, X.shape[0] * means.shape[0])
+    with call_lock:
+        if gen is not None:
+            ll, moments = gen.first_pass(X, _rows(weights), means, prec, log_det, log_pi, store,
+                                         resp, log_norm)
+        else:
+            ll, moments = em.em_first_pass(X, _rows(weights), means, prec, diag, log_det,
+                                           log_pi, *lay.args(), lay.ecols, lay.qcols, store,
+                                           resp, log_norm)
+    stats.nk += moments[:, 0]
+    stats.sums[:, lay.ecols] += moments[:, 1:1 + lay.ecols.size]
+    col = 1 + lay.ecols.size
+    iu = np.triu_indices(4)
+    for name in space.quaternion_names:
+        scatter = stats.scatter[name]
+        scatter[:, iu[0], iu[1]] += moments[:, col:col + 10]
+        scatter[:, iu[1], iu[0]] = scatter[:, iu[0], iu[1]]
+        col += 10
+    return float(ll), (resp if store else None), log_norm
+
+
+def em_second_moments(space, X, weights, new_means, covariance_type, stored, estep):
+    """Pass 2 of ``QGMM._em_step``: ``Σ r w z zᵀ`` about the new means, ``(K, D, D)`` or
+    ``(K, D)``; ``stored`` responsibilities ``(K, N)`` or None (recomputed from ``estep``)."""
+    lay = layout(space)
+    X = _rows(X)
+    means, prec, diag, log_det, log_pi = _estep_args(estep)
+    use_stored = stored is not None
+    resp = stored if use_stored else np.empty((1, 1))
+    gen = lay.specialised(diag, X.shape[0] * means.shape[0])
+    with call_lock:
+        if gen is not None:
+            packed = gen.second_pass(X, _rows(weights), _rows(new_means), use_stored, resp,
+                                     means, prec, log_det, log_pi)
+        else:
+            packed = em.em_second_pass(X, _rows(weights), _rows(new_means), diag, *lay.args(),
+                                       use_stored, resp, means, prec, log_det, log_pi)
+    if diag:
+        return packed
+    K, D = packed.shape[0], lay.tangent_dim
+    il = np.tril_indices(D)
+    second = np.zeros((K, D, D))
+    second[:, il[0], il[1]] = packed
+    second[:, il[1], il[0]] = packed
+    return second
+
+
+# -------------------------------------------------------------- scoring
+def _score(space, estep, X, mode: int):
+    lay = layout(space)
+    X = _rows(X)
+    means, prec, diag, log_det, log_pi = _estep_args(estep)
+    N, K = X.shape[0], means.shape[0]
+    out_kn = np.empty((K, N)) if mode != 2 else np.empty((1, 1))
+    out_n = np.empty(N) if mode != 0 else np.empty(1)
+    gen = lay.specialised(diag, X.shape[0] * means.shape[0])
+    with call_lock:
+        if gen is not None:
+            gen.score(X, means, prec, log_det, log_pi, mode, out_kn, out_n)
+        else:
+            em.score_pass(X, means, prec, diag, log_det, log_pi, *lay.args(), mode, out_kn,
+                          out_n)
+    return out_kn, out_n
+
+
+def log_joint(space, estep, X) -> np.ndarray:
+    """``(K, N)`` log pi_k + log N_k, as ``_EStep.log_joint`` over all chunks."""
+    return _score(space, estep, X, 0)[0]
+
+
+def responsibilities(space, estep, X) -> tuple[np.ndarray, np.ndarray]:
+    """``(r (K, N), log p (N,))``, as ``_EStep.__call__`` over all chunks."""
+    return _score(space, estep, X, 1)
+
+
+def log_likelihood(space, estep, X) -> np.ndarray:
+    """``(N,)`` log p(x_n), without forming the ``(K, N)`` array."""
+    return _score(space, estep, X, 2)[1]
+
+
+# -------------------------------------------------------------- warm-up
+def warm_up() -> None:
+    """Compile (or load from cache) the generic kernels and the specialised ones of the pose
+    space ``Space(position=3, orientation="quaternion")``, full and diag, on tiny inputs."""
+    from types import SimpleNamespace
+
+    from ..mixture import _MomentStats  # noqa: F401  (import cost paid here, not at first fit)
+    from ..space import Space
+
+    rng = np.random.default_rng(0)
+    space = Space(position=3, orientation="quaternion")
+    n, K, D = 40, 2, 6
+    X = np.column_stack([rng.normal(size=(n, 3)), rng.normal(size=(n, 4))])
+    X[:, 3:] /= np.linalg.norm(X[:, 3:], axis=1, keepdims=True)
+    w, zeros, means = np.ones(n), np.zeros(K), X[:K].copy()
+    lay = layout(space)
+    for cov in ("full", "diag"):
+        _codegen.module(lay.variables, cov == "diag")  # used from now on, whatever the size
+        prec = np.ones((K, D)) if cov == "diag" else np.broadcast_to(np.eye(D), (K, D, D)).copy()
+        estep = SimpleNamespace(charts=SimpleNamespace(means=means), prec=prec, log_det=zeros,
+                                log_pi=zeros, covariance_type=cov)
+        stats = SimpleNamespace(nk=np.zeros(K), sums=np.zeros((K, 7)),
+                                scatter={"orientation": np.zeros((K, 4, 4))})
+        _, stored, _ = em_first_pass(space, estep, X, w, stats, True)
+        em_second_moments(space, X, w, means, cov, stored, estep)
+        em_second_moments(space, X, w, means, cov, None, estep)
+        log_joint(space, estep, X)
+    prec3 = np.broadcast_to(np.eye(D), (K, D, D)).copy()
+    with call_lock:  # the generic kernels (spaces wider than MAX_UNROLLED_DIM)
+        em.em_first_pass(X, w, means, prec3, False, zeros, zeros, *lay.args(), lay.ecols,
+                         lay.qcols, True, np.empty((K, n)), np.empty(n))
+        em.em_second_pass(X, w, means, False, *lay.args(), False, np.empty((1, 1)), means,
+                          prec3, zeros, zeros)
+        em.score_pass(X, means, prec3, False, zeros, zeros, *lay.args(), 1, np.empty((K, n)),
+                      np.empty(n))

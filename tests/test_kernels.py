@@ -1,0 +1,273 @@
+"""Numba kernels against the numpy path (the reference): EM, scoring, backend switch, cache.
+
+Every comparison runs both backends on the same inputs. The kernels come in
+two forms (generic loops over the layout, and source generated for one
+layout); both are checked, the generated ones on a few layouts only since each
+layout compiles separately.
+"""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import qgmm
+from qgmm import QGMM, Space, kernels
+from qgmm import quaternion as Q
+
+numba = pytest.importorskip("numba", reason="numba kernels need the optional extra qgmm[fast]")
+from qgmm.kernels import _codegen, _numba_kernels  # noqa: E402
+
+TOL = 1e-10
+pytestmark = pytest.mark.filterwarnings("ignore::qgmm.ConvergenceWarning")  # tol=0 on purpose
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _warm():
+    kernels.warm_up()  # compile once per session (or load from numba's cache)
+
+
+@pytest.fixture(params=["generic", "generated"])
+def variant(request, monkeypatch):
+    """Force the generic kernels, or the generated ones whatever the problem size."""
+    if request.param == "generic":
+        monkeypatch.setattr(_codegen, "MAX_UNROLLED_DIM", 0)
+    else:
+        monkeypatch.setattr(_numba_kernels, "SPECIALISE_MIN_PAIRS", 0)
+    return request.param
+
+
+def _both(make, X, **fit):
+    """Fit ``make()`` on X with each backend; returns (numpy model, numba model) and histories."""
+    out = []
+    for backend in ("numpy", "numba"):
+        seen = []
+        with qgmm.set_backend(backend):
+            model = make().fit(X, callback=lambda p, seen=seen: seen.append(p), **fit)
+        out.append((model, seen))
+    return out
+
+
+def _assert_same_fit(ref, fast):
+    (a, pa), (b, pb) = ref, fast
+    assert a.n_iter_ == b.n_iter_ and len(pa) == len(pb)
+    for p, q in zip(pa, pb, strict=True):  # every EM iteration, not only the end
+        assert abs(p.log_likelihood - q.log_likelihood) <= TOL * max(1.0, abs(p.log_likelihood))
+        np.testing.assert_allclose(q.weights, p.weights, rtol=0, atol=TOL)
+        np.testing.assert_allclose(q.means, p.means, rtol=0, atol=TOL)
+        np.testing.assert_allclose(q.covariances, p.covariances, rtol=0, atol=TOL)
+    np.testing.assert_allclose(b.covariances_, a.covariances_, rtol=0, atol=TOL)
+    assert abs(a.lower_bound_ - b.lower_bound_) <= TOL * max(1.0, abs(a.lower_bound_))
+
+
+def _pose_data(pose_truth, n, seed, flip=True):
+    X, _ = pose_truth.sample(n, random_state=seed)
+    if flip:  # q and -q are the same orientation: half the rows negated
+        rows = np.random.default_rng(seed).uniform(size=n) < 0.5
+        X[rows, 3:] *= -1
+    return X
+
+
+# ------------------------------------------------------------- backend switch
+def test_backend_switch_context_and_errors():
+    with qgmm.set_backend("numpy"):
+        assert kernels.get_backend() == "numpy" and kernels.compiled() is None
+        with qgmm.set_backend("numba"):
+            assert kernels.get_backend() == "numba" and kernels.compiled() is not None
+        assert kernels.get_backend() == "numpy"
+    assert kernels.available()
+    with qgmm.set_backend("auto"):
+        assert kernels.get_backend() == "numba"
+    with pytest.raises(ValueError, match="backend must be one of"):
+        qgmm.set_backend("cuda")
+
+
+def test_missing_numba_falls_back_and_names_the_extra(monkeypatch):
+    monkeypatch.setitem(kernels._state, "numba", None)
+    monkeypatch.setitem(kernels._state, "error", "the numba backend needs the optional extra: "
+                        "pip install 'qgmm[fast]' (No module named 'numba')")
+    assert not kernels.available()
+    with qgmm.set_backend("auto"):
+        assert kernels.get_backend() == "numpy" and kernels.compiled() is None
+    with pytest.raises(ValueError, match=r"qgmm\[fast\]"):
+        qgmm.set_backend("numba")
+    assert kernels.warm_up() == 0.0
+
+
+def test_environment_variable_selects_the_backend(monkeypatch):
+    monkeypatch.setitem(kernels._state, "backend", None)
+    monkeypatch.setenv("QGMM_BACKEND", "numpy")
+    assert kernels.get_backend() == "numpy"
+    monkeypatch.setitem(kernels._state, "backend", None)
+    monkeypatch.setenv("QGMM_BACKEND", "fortran")
+    with pytest.raises(ValueError, match="QGMM_BACKEND must be one of"):
+        kernels.get_backend()
+    monkeypatch.setitem(kernels._state, "backend", None)
+    monkeypatch.delenv("QGMM_BACKEND")
+    assert kernels.get_backend() == "numba"
+
+
+def test_import_qgmm_does_not_import_numba():
+    code = "import sys, qgmm; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, "PYTHONPATH": os.getcwd()})
+    assert out.stdout.strip() == "False"
+
+
+def test_cache_dir_falls_back_to_the_user_cache_when_the_package_is_read_only(
+        monkeypatch, tmp_path):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(kernels.os, "access", lambda path, mode: False)
+    kernels._configure_cache()
+    assert os.environ["NUMBA_CACHE_DIR"] == str(tmp_path / "qgmm" / "numba")
+    assert (tmp_path / "qgmm" / "numba").is_dir()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/somewhere/else")  # a user's choice is kept
+    kernels._configure_cache()
+    assert os.environ["NUMBA_CACHE_DIR"] == "/somewhere/else"
+
+
+# ------------------------------------------------------------------ EM
+@pytest.mark.parametrize("covariance_type", ["full", "diag"])
+def test_em_iterations_equal_the_numpy_path(pose_truth, variant, covariance_type):
+    # pose_truth has a mean near the w = 0 sign flip; half the samples are negated
+    X = _pose_data(pose_truth, 3000, seed=1)
+    w = np.random.default_rng(3).uniform(0.0, 2.0, size=len(X))
+    ref, fast = _both(lambda: QGMM(pose_truth.space, 3, covariance_type=covariance_type,
+                                   random_state=0, tol=0.0, max_iter=6), X, sample_weight=w)
+    _assert_same_fit(ref, fast)
+
+
+def test_em_across_the_cut_locus_equals_the_numpy_path(variant):
+    # two orientation clusters 170 deg apart: every sample's tangent vector at the
+    # other component's mean is near the cut locus (|w| small, atan near pi/2)
+    rng = np.random.default_rng(0)
+    space = Space(position=3, orientation="quaternion")
+    qa = Q.from_rotvec(np.array([0.0, 0.0, 0.0]))
+    qb = Q.from_rotvec(np.array([0.0, 0.0, np.deg2rad(170)]))
+    rot = Q.from_rotvec(rng.normal(scale=0.05, size=(2000, 3)))
+    q = Q.multiply(rot, np.where(np.arange(2000)[:, None] < 1000, qa, qb))
+    X = np.column_stack([rng.normal(scale=0.1, size=(2000, 3)), q])
+    ref, fast = _both(lambda: QGMM(space, 2, random_state=1, tol=0.0, max_iter=5), X)
+    _assert_same_fit(ref, fast)
+
+
+@pytest.mark.parametrize("covariance_type", ["full", "diag"])
+def test_other_layouts_equal_the_numpy_path(variant, covariance_type):
+    # Euclidean variables between two quaternion variables, and a 1-D variable
+    rng = np.random.default_rng(4)
+    space = Space(a=2, q1="quaternion", b=1, q2="quaternion")
+    n = 1500
+    X = np.column_stack([rng.normal(size=(n, 2)), Q.random(n, rng), rng.normal(size=(n, 1)),
+                         Q.multiply(Q.from_rotvec(rng.normal(scale=0.3, size=(n, 3))),
+                                    Q.random(1, rng))])
+    ref, fast = _both(lambda: QGMM(space, 4, covariance_type=covariance_type, random_state=2,
+                                   tol=0.0, max_iter=4), X)
+    _assert_same_fit(ref, fast)
+
+
+def test_euclidean_only_and_quaternion_only_spaces_equal_the_numpy_path():
+    rng = np.random.default_rng(5)
+    cases = [(Space(x=3), rng.normal(size=(1200, 3))),
+             (Space(q="quaternion"), Q.random(1200, rng))]
+    for space, X in cases:
+        ref, fast = _both(lambda s=space: QGMM(s, 3, random_state=0, tol=0.0, max_iter=4), X)
+        _assert_same_fit(ref, fast)
+
+
+def test_recomputed_responsibilities_and_karcher_steps_equal_the_numpy_path(
+        pose_truth, monkeypatch):
+    from qgmm import mixture
+
+    X = _pose_data(pose_truth, 2000, seed=2)
+    monkeypatch.setattr(mixture, "RESPONSIBILITY_BYTES", 0)  # pass 2 recomputes them
+    ref, fast = _both(lambda: QGMM(pose_truth.space, 3, random_state=4, karcher_steps=1,
+                                   tol=0.0, max_iter=4), X)
+    _assert_same_fit(ref, fast)
+    monkeypatch.setattr(mixture, "RESPONSIBILITY_BYTES", 2**40)
+    with qgmm.set_backend("numba"):
+        kept = QGMM(pose_truth.space, 3, random_state=4, karcher_steps=1, tol=0.0,
+                    max_iter=4).fit(X)
+    np.testing.assert_array_equal(kept.means_, fast[0].means_)
+
+
+def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth):
+    X = _pose_data(pose_truth, 9000, seed=3)  # 9 reduction blocks of 1024 samples
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 numba threads")
+    fits = []
+    before = numba.get_num_threads()
+    try:
+        for threads, chunk in ((1, 2048), (2, 2048), (2, 100)):
+            numba.set_num_threads(threads)
+            with qgmm.set_backend("numba"):
+                fits.append(QGMM(pose_truth.space, 3, random_state=7, tol=0.0, max_iter=5,
+                                 chunk_size=chunk).fit(X))
+    finally:
+        numba.set_num_threads(before)
+    a = fits[0]
+    for b in fits[1:]:
+        np.testing.assert_allclose(b.means_, a.means_, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(b.covariances_, a.covariances_, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(b.history_, a.history_, rtol=1e-12, atol=0)
+
+
+def test_fit_is_deterministic_and_the_callback_can_stop(pose_truth):
+    X = _pose_data(pose_truth, 1500, seed=4)
+    with qgmm.set_backend("numba"):
+        a = QGMM(pose_truth.space, 3, random_state=9, n_init=2).fit(X)
+        b = QGMM(pose_truth.space, 3, random_state=9, n_init=2).fit(X)
+        seen = []
+        stopped = QGMM(pose_truth.space, 3, random_state=0, tol=0.0, max_iter=30).fit(
+            X, callback=lambda p: seen.append(p.iteration) or p.iteration == 3)
+    assert np.array_equal(a.means_, b.means_) and a.history_ == b.history_
+    assert seen == [1, 2, 3] and stopped.n_iter_ == 3 and not stopped.converged_
+
+
+# -------------------------------------------------------------- scoring
+@pytest.mark.parametrize("covariance_type", ["full", "diag"])
+def test_scoring_equals_the_numpy_path(pose_truth, variant, covariance_type):
+    X = _pose_data(pose_truth, 2500, seed=5)
+    with qgmm.set_backend("numpy"):
+        model = QGMM(pose_truth.space, 3, covariance_type=covariance_type, random_state=0,
+                     max_iter=10).fit(X)
+    Y = _pose_data(pose_truth, 1700, seed=6)
+    Y[:5, :3] += 50.0  # far outliers: log densities of -1e5, responsibilities of 0 or 1
+    results = {}
+    for backend in ("numpy", "numba"):
+        with qgmm.set_backend(backend):
+            results[backend] = (model.score_samples(Y), model.predict_proba(Y),
+                                model.predict(Y), model.score(Y), model.bic(Y))
+    (s0, p0, l0, m0, b0), (s1, p1, l1, m1, b1) = results["numpy"], results["numba"]
+    np.testing.assert_allclose(s1, s0, rtol=TOL, atol=TOL)
+    np.testing.assert_allclose(p1, p0, rtol=0, atol=TOL)
+    assert np.array_equal(l1, l0)
+    assert abs(m1 - m0) <= TOL * abs(m0) and abs(b1 - b0) <= TOL * abs(b0)
+
+
+def test_scoring_with_a_zero_weight_component_matches(pose_truth):
+    model = QGMM(pose_truth.space, 3)
+    model.weights_ = np.array([0.6, 0.4, 0.0])
+    model.means_, model.covariances_ = pose_truth.means_, pose_truth.covariances_
+    model.precisions_cholesky_ = pose_truth.precisions_cholesky_
+    Y = _pose_data(pose_truth, 500, seed=7)
+    out = {}
+    for backend in ("numpy", "numba"):
+        with qgmm.set_backend(backend):
+            out[backend] = (model.score_samples(Y), model.predict_proba(Y))
+    np.testing.assert_allclose(out["numba"][0], out["numpy"][0], rtol=TOL, atol=TOL)
+    np.testing.assert_array_equal(out["numba"][1][:, 2], 0.0)
+    np.testing.assert_allclose(out["numba"][1], out["numpy"][1], rtol=0, atol=TOL)
+
+
+def test_vectorisable_atan_and_exp_are_accurate():
+    from qgmm.kernels._em_numba import atan_nonneg, exp_nonpos
+
+    x = np.concatenate([np.linspace(0, 5, 20001), np.logspace(-300, 300, 2001), [np.inf]])
+    a = np.array([atan_nonneg(v) for v in x])
+    np.testing.assert_allclose(a, np.arctan(x), rtol=4e-16, atol=0)
+    x = -np.concatenate([np.linspace(0, 700, 20001), np.logspace(-300, 2.8, 2001)])
+    np.testing.assert_allclose([exp_nonpos(v) for v in x], np.exp(x), rtol=8e-16, atol=0)
+    assert exp_nonpos(-np.inf) == 0.0 and exp_nonpos(-800.0) == 0.0 and exp_nonpos(0.0) == 1.0
