@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import gaussian
+from . import gaussian, kernels
 from . import quaternion as quat
 from .space import Space
 from .tangent import Charts, rotvec_into
@@ -172,6 +172,9 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
 
 def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
     """One batch of queries ``X (M, a_in)``; all intermediates are component-major."""
+    fused = kernels.compiled()
+    if fused is not None:
+        return fused.regress_chunk(c, X, want_cov)
     Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, M)
     h = gaussian.log_density_stack(Z, c.prec_in, "full", c.log_det_in)
     h += c.log_pi[:, None]

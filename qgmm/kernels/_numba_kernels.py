@@ -217,6 +217,7 @@ def warm_up() -> None:
         em_second_moments(space, X, w, means, cov, stored, estep)
         em_second_moments(space, X, w, means, cov, None, estep)
         log_joint(space, estep, X)
+    _warm_regression(space, X)
     prec3 = np.broadcast_to(np.eye(D), (K, D, D)).copy()
     with call_lock:  # the generic kernels (spaces wider than MAX_UNROLLED_DIM)
         em.em_first_pass(X, w, means, prec3, False, zeros, zeros, *lay.args(), lay.ecols,
@@ -225,3 +226,60 @@ def warm_up() -> None:
                           prec3, zeros, zeros)
         em.score_pass(X, means, prec3, False, zeros, zeros, *lay.args(), 1, np.empty((K, n)),
                       np.empty(n))
+
+
+# ----------------------------------------------------------- regression
+_packed_conditioners: dict = {}
+#: Queries below which the serial kernel runs (no thread start-up).
+FEW_QUERIES = 8
+
+
+def _pack_conditioner(c):
+    """Kernel arguments of a ``qgmm.regression._Conditioner`` (cached per conditioner)."""
+    found = _packed_conditioners.get(id(c))
+    if found is not None and found[0] is c:
+        return found[1]
+    as_int = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+    f64 = lambda v: np.ascontiguousarray(v, dtype=np.float64)  # noqa: E731
+    ins = [(q, a, t, 4 if q else d) for q, a, t, d, _ in c.charts_in.blocks]
+    outs = [(b.is_quat, b.a, b.t, b.d) for b in c.blocks]
+    means_out = np.concatenate([b.base[:, :, 0] for b in c.blocks], axis=1)  # W(mu) e_0 = mu
+    packed = (*(as_int(col) for col in zip(*ins, strict=True)), f64(c.charts_in.means),
+              f64(c.prec_in), f64(c.log_det_in), f64(c.log_pi), f64(c.gain),
+              *(as_int(col) for col in zip(*outs, strict=True)), f64(means_out), f64(c.cond_cov))
+    if len(_packed_conditioners) > 32:
+        _packed_conditioners.clear()
+    _packed_conditioners[id(c)] = (c, packed)
+    return packed
+
+
+def regress_chunk(c, X, want_cov: bool):
+    """``regression._regress_chunk``: ``(mean, covariance or None, resp (M, K), log p (M,))``."""
+    from . import _regress_numba as rg
+
+    packed = _pack_conditioner(c)
+    X = _rows(X)
+    M, K = X.shape[0], c.log_pi.shape[0]
+    mean = np.empty((M, c.a_out))
+    cov = np.empty((M, c.t_out, c.t_out)) if want_cov else np.empty((1, 1, 1))
+    resp, log_density = np.empty((M, K)), np.empty(M)
+    if M <= FEW_QUERIES:
+        rg.regress_few(X, *packed, want_cov, mean, cov, resp, log_density)
+    else:
+        with call_lock:
+            rg.regress_batch(X, *packed, want_cov, mean, cov, resp, log_density)
+    return mean, (cov if want_cov else None), resp, log_density
+
+
+def _warm_regression(space, X) -> None:
+    from ..mixture import QGMM
+    from ..regression import _conditioner
+
+    model = QGMM(space, 2)
+    model.weights_ = np.array([0.5, 0.5])
+    model.means_ = X[:2].copy()
+    model.covariances_ = np.broadcast_to(np.eye(6), (2, 6, 6)).copy()
+    cond = _conditioner(model, ("position",), ("orientation",))
+    for rows in (X[:1], X[:FEW_QUERIES + 1]):
+        for want_cov in (True, False):
+            regress_chunk(cond, rows[:, :3], want_cov)
