@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import kernels
 from . import quaternion as quat
 from .data import PoseData
 
@@ -316,6 +317,10 @@ class Robot:
         """
         q, single = self._check_q(q)
         chain = self._chain(self.default_link if link is None else link)
+        fused = kernels.compiled()
+        if fused is not None:  # one fused pass per configuration, no chunking needed
+            pos, rot = fused.fk(chain, q)
+            return (pos[0], rot[0]) if single else (pos, rot)
         N = q.shape[0]
         pos, rot = np.empty((N, 3)), np.empty((N, 4))
         step = max(1, int(chunk_size))
@@ -394,6 +399,7 @@ class Robot:
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
         joints = np.empty((n, self.n_joints))
         pos, rot = np.empty((n, 3)), np.empty((n, 4))
+        fused = kernels.compiled()
         done = 0
         while done < n:
             m = min(int(chunk_size), n - done)
@@ -401,9 +407,12 @@ class Robot:
             rng.random(out=block)
             block *= hi - lo
             block += lo
-            R, t = _evaluate(chain, block)
-            pos[done:done + m] = t.T
-            rot[done:done + m] = _soa_to_quaternions(R)
+            if fused is not None:
+                fused.fk(chain, block, pos[done:done + m], rot[done:done + m])
+            else:
+                R, t = _evaluate(chain, block)
+                pos[done:done + m] = t.T
+                rot[done:done + m] = _soa_to_quaternions(R)
             done += m
             if callback is not None and callback(done, n) is True and done < n:
                 joints, pos, rot = joints[:done].copy(), pos[:done].copy(), rot[:done].copy()

@@ -85,6 +85,7 @@ def test_backend_switch_context_and_errors():
 
 
 def test_missing_numba_falls_back_and_names_the_extra(monkeypatch):
+    monkeypatch.setitem(kernels._state, "compiled", None)
     monkeypatch.setitem(kernels._state, "numba", None)
     monkeypatch.setitem(kernels._state, "error", "the numba backend needs the optional extra: "
                         "pip install 'qgmm[fast]' (No module named 'numba')")
@@ -97,6 +98,7 @@ def test_missing_numba_falls_back_and_names_the_extra(monkeypatch):
 
 
 def test_environment_variable_selects_the_backend(monkeypatch):
+    monkeypatch.setitem(kernels._state, "compiled", None)
     monkeypatch.setitem(kernels._state, "backend", None)
     monkeypatch.setenv("QGMM_BACKEND", "numpy")
     assert kernels.get_backend() == "numpy"

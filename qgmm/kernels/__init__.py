@@ -27,7 +27,7 @@ __all__ = ["BACKENDS", "available", "get_backend", "set_backend", "warm_up", "co
 BACKENDS = ("auto", "numba", "numpy")
 _MISSING = "the numba backend needs the optional extra: pip install 'qgmm[fast]'"
 
-_state: dict = {"backend": None, "numba": None, "error": None}
+_state: dict = {"backend": None, "numba": None, "error": None, "compiled": None}
 _import_lock = threading.Lock()
 #: Serialises calls into parallel kernels: numba's fallback ``workqueue``
 #: threading layer aborts the process on concurrent parallel calls.
@@ -111,6 +111,7 @@ class _Restore:
 
     def __exit__(self, *exc) -> None:
         _state["backend"] = self.previous
+        _state["compiled"] = None
 
 
 def set_backend(name: str) -> _Restore:
@@ -122,16 +123,20 @@ def set_backend(name: str) -> _Restore:
     """
     previous = _requested()
     _state["backend"] = _check(name)
+    _state["compiled"] = None
     return _Restore(previous)
 
 
 def compiled():
     """The numba kernel module when the numba backend is in use, else None (numpy path)."""
-    if get_backend() != "numba":
-        return None
-    from . import _numba_kernels
-
-    return _numba_kernels
+    found = _state["compiled"]  # (backend, module) resolved at the last call
+    if found is not None and found[0] == _state["backend"]:
+        return found[1]
+    module = None
+    if get_backend() == "numba":
+        from . import _numba_kernels as module
+    _state["compiled"] = (_state["backend"], module)
+    return module
 
 
 def warm_up() -> float:

@@ -283,3 +283,48 @@ def _warm_regression(space, X) -> None:
     for rows in (X[:1], X[:FEW_QUERIES + 1]):
         for want_cov in (True, False):
             regress_chunk(cond, rows[:, :3], want_cov)
+
+
+# ------------------------------------------------------------------- FK
+_packed_chains: dict = {}
+#: Configurations below which the serial FK kernel runs.
+FEW_CONFIGURATIONS = 64
+
+
+def _pack_chain(chain):
+    """Kernel arguments ``(ints (S, 3), floats)`` of a ``qgmm.robot._Chain`` (cached)."""
+    found = _packed_chains.get(id(chain))
+    if found is not None and found[0] is chain:
+        return found[1]
+    eye = np.eye(3)
+    ints = np.zeros((len(chain.steps), 3), dtype=np.int64)
+    floats = [np.ravel(chain.first_R), np.ravel(chain.first_t)]
+    for i, s in enumerate(chain.steps):
+        flags = (1 if np.any(s.after_t != 0.0) else 0) | \
+            (0 if np.array_equal(s.after_R, eye) else 2)
+        ints[i] = (0 if s.kind == "revolute" else 1, s.index, flags)
+        floats += [[s.multiplier, s.offset], np.ravel(s.axis), np.ravel(s.after_R),
+                   np.ravel(s.after_t)]
+    packed = (ints, np.ascontiguousarray(np.concatenate(floats), dtype=np.float64))
+    if len(_packed_chains) > 64:
+        _packed_chains.clear()
+    _packed_chains[id(chain)] = (chain, packed)
+    return packed
+
+
+def fk(chain, q, pos=None, rot=None):
+    """Positions ``(N, 3)`` and canonical quaternions ``(N, 4)`` of a chain at ``q (N, n)``,
+    as ``robot._evaluate`` + ``robot._soa_to_quaternions``; writes into ``pos``/``rot`` if given."""
+    from . import _fk_numba as fkn
+
+    ints, floats = _pack_chain(chain)
+    q = _rows(q)
+    N = q.shape[0]
+    pos = np.empty((N, 3)) if pos is None else pos
+    rot = np.empty((N, 4)) if rot is None else rot
+    if N <= FEW_CONFIGURATIONS:
+        fkn.fk_few(q, ints, floats, pos, rot)
+    else:
+        with call_lock:
+            fkn.fk_batch(q, ints, floats, pos, rot)
+    return pos, rot
