@@ -96,17 +96,23 @@ def _one(n, q, ints, floats, pos, rot):
     if lead < 0.0:
         w, x, y, z = -w, -x, -y, -z
     rot[n, 0], rot[n, 1], rot[n, 2], rot[n, 3] = w, x, y, z
+    return math.isfinite(t0 + t1 + t2) and math.isfinite(w + x + y + z)
 
 
 @njit(**_PARALLEL)
 def fk_batch(q, ints, floats, pos, rot):
-    """Positions ``pos (N, 3)`` and canonical quaternions ``rot (N, 4)`` of ``q (N, n)``."""
+    """Positions ``pos (N, 3)`` and canonical quaternions ``rot (N, 4)`` of ``q (N, n)``;
+    returns whether all of them are finite."""
+    bad = 0
     for n in prange(q.shape[0]):
-        _one(n, q, ints, floats, pos, rot)
+        bad += 0 if _one(n, q, ints, floats, pos, rot) else 1
+    return bad == 0
 
 
 @njit(**_SERIAL)
 def fk_few(q, ints, floats, pos, rot):
     """``fk_batch`` without the thread start-up (one or a few configurations)."""
+    finite = True
     for n in range(q.shape[0]):
-        _one(n, q, ints, floats, pos, rot)
+        finite &= _one(n, q, ints, floats, pos, rot)
+    return finite

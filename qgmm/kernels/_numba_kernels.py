@@ -313,8 +313,9 @@ def _pack_chain(chain):
 
 
 def fk(chain, q, pos=None, rot=None):
-    """Positions ``(N, 3)`` and canonical quaternions ``(N, 4)`` of a chain at ``q (N, n)``,
-    as ``robot._evaluate`` + ``robot._soa_to_quaternions``; writes into ``pos``/``rot`` if given."""
+    """``(positions (N, 3), canonical quaternions (N, 4), all finite?)`` of a chain at
+    ``q (N, n)``, as ``robot._evaluate`` + ``robot._soa_to_quaternions``; writes into
+    ``pos``/``rot`` if given."""
     from . import _fk_numba as fkn
 
     ints, floats = _pack_chain(chain)
@@ -323,8 +324,8 @@ def fk(chain, q, pos=None, rot=None):
     pos = np.empty((N, 3)) if pos is None else pos
     rot = np.empty((N, 4)) if rot is None else rot
     if N <= FEW_CONFIGURATIONS:
-        fkn.fk_few(q, ints, floats, pos, rot)
+        finite = fkn.fk_few(q, ints, floats, pos, rot)
     else:
         with call_lock:
-            fkn.fk_batch(q, ints, floats, pos, rot)
-    return pos, rot
+            finite = fkn.fk_batch(q, ints, floats, pos, rot)
+    return pos, rot, bool(finite)
