@@ -14,6 +14,7 @@ orientations are world-frame rotation vectors in radians. See ``docs/method.md``
 from . import quaternion
 from .gaussian import RegularizationWarning
 from .io import load
+from .kernels import set_backend
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
 from .product import product
 from .reach import reachable_grasps
@@ -32,5 +33,6 @@ __all__ = [
     "RegularizationWarning",
     "quaternion",
     "reachable_grasps",
+    "set_backend",
 ]
 __version__ = "0.1.0"

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import kernels
 from . import quaternion as quat
 from .data import PoseData
 from .ik import IKResult
@@ -420,6 +421,12 @@ class Robot:
         link = self.default_link if link is None else _check_link_name(link)
         q, single = self._check_q(q)
         chain = self._chain(link)
+        fused = kernels.compiled()
+        if fused is not None:  # one fused pass per configuration (numba), no chunking needed
+            pos, rot, finite = fused.fk(chain, q)
+            if not finite:
+                raise ValueError(_overflow(self.joint_names, q))
+            return (pos[0], rot[0]) if single else (pos, rot)
         if single:  # one configuration: scalar arithmetic, no per-call array set-up
             plan = self._single.get(link)
             if plan is None:
@@ -547,6 +554,7 @@ class Robot:
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
         joints = np.empty((n, self.n_joints))
         pos, rot = np.empty((n, 3)), np.empty((n, 4))
+        fused = kernels.compiled()
         done = 0
         while done < n:
             m = min(int(chunk_size), n - done)
@@ -554,9 +562,12 @@ class Robot:
             rng.random(out=block)
             block *= hi - lo
             block += lo
-            R, t = _evaluate(chain, block)
-            pos[done:done + m] = t.T
-            rot[done:done + m] = _soa_to_quaternions(R)
+            if fused is not None:
+                fused.fk(chain, block, pos[done:done + m], rot[done:done + m])
+            else:
+                R, t = _evaluate(chain, block)
+                pos[done:done + m] = t.T
+                rot[done:done + m] = _soa_to_quaternions(R)
             done += m
             if callback is not None and callback(done, n) is True and done < n:
                 joints, pos, rot = joints[:done].copy(), pos[:done].copy(), rot[:done].copy()
