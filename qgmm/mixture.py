@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from . import gaussian
+from . import gaussian, kernels
 from . import quaternion as quat
 from .space import Space
 from .tangent import Charts, exp_at
@@ -243,6 +243,10 @@ class QGMM:
             raise ValueError("this QGMM is not fitted yet: call fit(X) first")
 
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
+        if type(X).__name__ == "DataFrame":  # pandas: columns by name (qgmm.data.frames)
+            from .data.frames import samples_from_dataframe
+
+            X = samples_from_dataframe(X, self.space)
         return self.space.validate(X, what=what)
 
     # --------------------------------------------------- fitted parameters
@@ -295,10 +299,10 @@ class QGMM:
         ``means_`` raises instead of leaving derived state stale.
         """
         arrays = [np.array(a, dtype=np.float64) for a in (weights, means, covariances)]
+        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading:
+        # keep the covariance the densities use, so sample, save and load agree with it.
+        arrays[2] = gaussian.regularized_covariances(arrays[2], self.covariance_type, stacklevel=4)
         arrays.append(gaussian.precision_cholesky(arrays[2], self.covariance_type))
-        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading in
-        # its precision: keep the covariance the densities use, so sample/save/load agree.
-        arrays[2] = gaussian.consistent_covariances(arrays[2], arrays[3], self.covariance_type)
         for a in arrays:
             a.flags.writeable = False
         # one assignment: a reader in another thread sees the old or the new set, never a mix
@@ -456,26 +460,40 @@ class QGMM:
         stats = _MomentStats(space, K)
         ll_sum = 0.0
         worst = _WorstSamples(K)
-        for sl in self._chunks(N):
-            XT = np.ascontiguousarray(X[sl].T)
-            r, log_norm = estep(XT)
-            if stored is not None:
-                stored[:, sl] = r
-            w = weights[sl]
-            ll_sum += float(w @ log_norm)
-            stats.add_first(XT, r * w)
-            worst.add(log_norm, sl.start)
+        fused = kernels.compiled()  # numba kernels, or None for the numpy path below
+        if fused is not None:
+            ll_sum, stored, log_norm = fused.em_first_pass(space, estep, X, weights, stats,
+                                                           stored is not None)
+            worst.add(log_norm, 0)
+        else:
+            for sl in self._chunks(N):
+                XT = np.ascontiguousarray(X[sl].T)
+                r, log_norm = estep(XT)
+                if stored is not None:
+                    stored[:, sl] = r
+                w = weights[sl]
+                ll_sum += float(w @ log_norm)
+                stats.add_first(XT, r * w)
+                worst.add(log_norm, sl.start)
         total = float(weights.sum())
         if stored is not None:
             def resp(sl):
                 return stored[:, sl]
+        elif fused is not None:
+            def resp(sl):
+                return fused.responsibilities(space, estep, X[sl])[0]
         else:
             def resp(sl):
                 return estep(np.ascontiguousarray(X[sl].T))[0]
         new_pi, new_means, dead = stats.means(total)
         for _ in range(self.karcher_steps):
             new_means = self._karcher_step(X, weights, resp, new_means, dead)
-        new_covs = self._covariances(X, weights, resp, new_means, stats.nk)
+        if fused is not None:
+            second = fused.em_second_moments(space, X, weights, new_means, self.covariance_type,
+                                             stored, estep)
+            new_covs = self._finish_covariances(second, stats.nk)
+        else:
+            new_covs = self._covariances(X, weights, resp, new_means, stats.nk)
         if dead.any():
             new_pi, new_means, new_covs = self._reseed(X, dead, worst, new_pi, new_means, new_covs)
         return ll_sum / total, (new_pi, new_means, new_covs)
@@ -494,10 +512,14 @@ class QGMM:
                 second += np.einsum("kdn,kdn->kd", weighted, Z)
             else:
                 second += np.matmul(weighted, np.swapaxes(Z, 1, 2))
+        return self._finish_covariances(second, nk)
+
+    def _finish_covariances(self, second, nk) -> Array:
+        """Σ_k from the weighted second moments ``(K, D, D)`` or ``(K, D)`` and ``N_k``."""
         safe_nk = np.maximum(nk, 1e-300)
-        if diag:
+        if self.covariance_type == "diag":
             return second / safe_nk[:, None] + self.reg_covar
-        return second / safe_nk[:, None, None] + self.reg_covar * np.eye(D)
+        return second / safe_nk[:, None, None] + self.reg_covar * np.eye(second.shape[1])
 
     def _karcher_step(self, X, weights, resp, means, dead) -> Array:
         space = self.space
@@ -537,6 +559,10 @@ class QGMM:
     def _mean_log_likelihood(self, X, weights, params) -> float:
         pi, means, covs = params
         estep = self._scorer(pi, means, gaussian.precision_cholesky(covs, self.covariance_type))
+        fused = kernels.compiled()
+        if fused is not None:
+            values = fused.log_likelihood(self.space, estep, X)
+            return float(weights @ values) / float(weights.sum())
         total = 0.0
         for sl in self._chunks(X.shape[0]):
             total += float(weights[sl] @ estep(np.ascontiguousarray(X[sl].T))[1])
@@ -608,6 +634,9 @@ class QGMM:
     def _log_joint_all(self, X: Array) -> Array:
         self._check_fitted()
         estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
+        fused = kernels.compiled()
+        if fused is not None:
+            return fused.log_joint(self.space, estep, X)
         out = np.empty((self.n_components, X.shape[0]))
         for sl in self._chunks(X.shape[0]):
             out[:, sl] = estep.log_joint(np.ascontiguousarray(X[sl].T))
@@ -616,14 +645,21 @@ class QGMM:
     def score_samples(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Log density of each sample, ``(N,)``, w.r.t. the tangent coordinates
         (Lebesgue measure on the Euclidean columns and on rotation vectors)."""
-        return gaussian.normalize_log_in_place(self._log_joint_all(self._validate(X)))
+        X = self._validate(X)
+        fused = kernels.compiled()
+        if fused is not None:  # log-sum-exp in the kernel: no (K, N) array
+            self._check_fitted()
+            estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
+            return fused.log_likelihood(self.space, estep, X)
+        return gaussian.normalize_log_in_place(self._log_joint_all(X))
 
     def score(self, X: ArrayLike | Mapping[str, ArrayLike],
               sample_weight: ArrayLike | None = None) -> float:
         """(Weighted) mean log density of the samples."""
         values = self.score_samples(X)
         w = _check_sample_weight(sample_weight, values.shape[0])
-        return float(w @ values / w.sum())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(w @ values / w.sum()), "score")
 
     def predict_proba(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Posterior probability of each component for each sample, ``(N, K)``."""
@@ -644,12 +680,15 @@ class QGMM:
     def bic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Bayesian information criterion ``-2 log L + p log N`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + self.n_parameters() * np.log(values.shape[0]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + self.n_parameters()
+                                       * np.log(values.shape[0])), "bic")
 
     def aic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + 2.0 * self.n_parameters())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + 2.0 * self.n_parameters()), "aic")
 
     # ------------------------------------------------------------- sampling
     def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None
@@ -900,6 +939,13 @@ def _check_int(name: str, value, minimum: int) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def _finite_total(value: float, what: str) -> float:
+    if not np.isfinite(value):
+        raise ValueError(f"{what}: the total log-likelihood of X overflows float64 (samples "
+                         "astronomically far from every component)")
+    return value
+
+
 def _check_number(name: str, value) -> None:
     """A finite, non-negative real scalar (not a bool, string or array)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(
@@ -921,6 +967,8 @@ def _check_random_state(name: str, value) -> None:
 
 
 def _float_array(name: str, value) -> Array:
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name} must be real numbers, got complex values")
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
