@@ -48,7 +48,8 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
 
     server, app = create_app(port=0)
     app.start()
-    assert app.worker.idle(120), "the default fit did not finish"
+    assert app.worker.idle(300), "the default fit did not finish"
+    print(f"  {view}: app ready", flush=True)
     robot_label = app.tab(__import__("app.tabs", fromlist=["DataTab"]).DataTab).dataset.value
     if view == "heavy":
         heavy_view(app)
@@ -57,6 +58,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
         one, two = open_page(browser, server, 60_000), open_page(browser, server, 60_000)
         for page in (one, two):
             close_toasts(page)
+        print(f"  {view}: two pages open", flush=True)
         time.sleep(2.0)
         tab(one, "Export")
         for _ in range(repeats):
@@ -64,6 +66,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
             with one.expect_download(timeout=120_000):
                 one.get_by_role("button", name="Export model").click()
             out["export"].append(time.perf_counter() - start)
+            print(f"  {view}: export {out['export'][-1]:.2f} s", flush=True)
             time.sleep(0.5)
         for _ in range(repeats):
             for label, key in ((SYNTHETIC_NAME, "switch to helix"),
@@ -79,6 +82,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
                         "&& t.includes('converged') && !t.includes('Fitting') "
                         "&& !t.includes('Loading'); }", arg=[name], timeout=120_000)
                 out[key].append(time.perf_counter() - start)
+                print(f"  {view}: {key} {out[key][-1]:.2f} s", flush=True)
                 if view == "heavy" and label != SYNTHETIC_NAME:
                     heavy_view(app)
         one.context.close()

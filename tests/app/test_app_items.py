@@ -141,3 +141,16 @@ def test_absolute_time_stamps_become_relative_with_an_origin():
     small = from_poses(PoseData(positions=poses.positions, quaternions=poses.quaternions,
                                 time=np.linspace(0, 1, 50)))
     assert small.time_origin is None and small.time[-1] == 1.0
+
+
+def test_close_deletes_the_uploaded_files_and_start_prints_no_banner(capfd):
+    server, app = create_app(port=0, n_components=2)
+    assert "http://" not in capfd.readouterr().out  # viser's banner is swallowed
+    app.robot_samples = 200
+    app.upload_data("tinybot.urdf", urdf_bytes())
+    assert app.worker.idle(30) and app.robot is not None
+    folder = app.upload_dir
+    assert any(folder.rglob("tinybot.urdf"))
+    app.close()
+    server.stop()
+    assert not folder.exists()
