@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import sys
 import tempfile
 import threading
 from collections.abc import Callable
@@ -41,8 +42,16 @@ def _warm_up_kernels() -> None:
     except ImportError:
         return
     warm_up = getattr(kernels, "warm_up", None)
-    if warm_up is not None:
-        threading.Thread(target=warm_up, name="qgmm-warm-up", daemon=True).start()
+    if warm_up is None:
+        return
+
+    def run() -> None:
+        try:
+            warm_up()
+        except Exception as exc:  # noqa: BLE001 - said once; the kernels compile on first use
+            print(f"qgmm-app: warning: compiling the numba kernels at start failed "
+                  f"({type(exc).__name__}: {exc}); they compile on first use", file=sys.stderr)
+    threading.Thread(target=run, name="qgmm-warm-up", daemon=True).start()
 
 
 class App:

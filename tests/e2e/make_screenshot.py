@@ -23,17 +23,18 @@ def main(out: str = str(ROOT / "docs" / "screenshot.png")) -> None:
 
     server, app = create_app(port=0)
     app.start()
-    assert app.worker.idle(120), "the default fit did not finish"
+    assert app.worker.idle(300), "the default fit did not finish"
     try:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
             page = browser.new_page(viewport=VIEWPORT)
             page.goto(f"http://127.0.0.1:{server.get_port()}/")
-            page.wait_for_selector("canvas", timeout=30_000)
+            page.wait_for_selector("canvas", state="attached", timeout=180_000)
             page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
-                                   timeout=30_000)
+                                   timeout=180_000)
             page.get_by_role("tab", name="Query").click()
-            time.sleep(4.0)
+            page.get_by_text("Quaternion [w, x, y, z]").wait_for(timeout=180_000)
+            time.sleep(8.0)
             # hide viser's "Software WebGL rendering detected" toast (SwiftShader here)
             page.add_style_tag(content=".mantine-Notification-root { display: none; }")
             time.sleep(1.0)
