@@ -23,7 +23,7 @@ _CYL = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=10)  # along z
 CYLINDER_V = np.asarray(_CYL.vertices, np.float32)
 CYLINDER_F = np.asarray(_CYL.faces, np.uint32)
 #: Opacity of the 1, 2 and 3 sigma ellipsoid shells.
-SIGMA_OPACITY = {1: 0.45, 2: 0.22, 3: 0.12}
+SIGMA_OPACITY = {1: 0.18, 2: 0.1, 3: 0.06}
 AXIS_RGB = np.array([[230, 60, 60], [60, 180, 60], [60, 90, 230]], dtype=np.uint8)
 
 

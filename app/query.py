@@ -33,6 +33,8 @@ POS_TO_ORI = "Position → orientation"
 ORI_TO_POS = "Orientation → position"
 TIME_TO_POSE = "Time → pose"
 DENSITY = "Density"
+#: Modes listed in the readout (all are drawn).
+LISTED_MODES = 4
 #: Below this percentile of the data's density a query counts as outside the data.
 OUTSIDE_PERCENTILE = 1.0
 
@@ -202,10 +204,13 @@ def readout(result: QueryResult, region: str = "the data", top: int = 3) -> str:
         lines.append(f"- Time: {float(np.atleast_1d(result.mean['time'])[0]):.3f} s")
     if result.modes is not None and len(result.modes.weights) > 1:
         lines.append("- Modes (weight, orientation, 1σ):")
-        for w, q, s in zip(result.modes.weights, result.modes.wxyz, result.modes.sigma_deg,
-                           strict=True):
+        m = result.modes
+        for w, q, s in zip(m.weights[:LISTED_MODES], m.wxyz, m.sigma_deg, strict=False):
             lines.append(f"  - {100 * w:.0f}%: {orientation_text(q).split(' · q ')[0]}, "
                          f"1σ {s:.1f}°")
+        if len(m.weights) > LISTED_MODES:
+            rest = m.weights[LISTED_MODES:]
+            lines.append(f"  - and {len(rest)} more ({100 * rest.sum():.0f}% in all)")
     order = np.argsort(result.responsibilities)[::-1][:top]
     lines.append("- Responsibilities: " + " · ".join(
         f"#{k} {result.responsibilities[k]:.2f}" for k in order))

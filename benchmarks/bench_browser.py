@@ -55,7 +55,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
         heavy_view(app)
     out: dict[str, list[float]] = {"export": [], "switch to helix": [], "switch to robot": []}
     try:
-        one, two = open_page(browser, server, 60_000), open_page(browser, server, 60_000)
+        one, two = open_page(browser, server, 240_000), open_page(browser, server, 240_000)
         for page in (one, two):
             close_toasts(page)
         print(f"  {view}: two pages open", flush=True)
@@ -63,7 +63,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
         tab(one, "Export")
         for _ in range(repeats):
             start = time.perf_counter()
-            with one.expect_download(timeout=120_000):
+            with one.expect_download(timeout=240_000):
                 one.get_by_role("button", name="Export model").click()
             out["export"].append(time.perf_counter() - start)
             print(f"  {view}: export {out['export'][-1]:.2f} s", flush=True)
@@ -80,7 +80,7 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
                     page.wait_for_function(
                         "([n]) => { const t = document.body.innerText; return t.includes(n) "
                         "&& t.includes('converged') && !t.includes('Fitting') "
-                        "&& !t.includes('Loading'); }", arg=[name], timeout=120_000)
+                        "&& !t.includes('Loading'); }", arg=[name], timeout=240_000)
                 out[key].append(time.perf_counter() - start)
                 print(f"  {view}: {key} {out[key][-1]:.2f} s", flush=True)
                 if view == "heavy" and label != SYNTHETIC_NAME:

@@ -63,7 +63,7 @@ class QueryTab(Tab):
 
         with gui.add_folder("Robot joints", expand_by_default=True) as self.joints_folder:
             self.drive = gui.add_checkbox(
-                "Joints drive the query", True,
+                "Drive the query", True,
                 hint="The end-effector pose of these joint values becomes the query pose")
             self.drive.on_update(lambda _e: self._on_joints())
             self.fk = gui.add_markdown("")

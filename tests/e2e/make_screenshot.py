@@ -19,7 +19,7 @@ def main(out: str = str(ROOT / "docs" / "screenshot.png")) -> None:
     from playwright.sync_api import sync_playwright
 
     from app import create_app
-    from tests.e2e.conftest import CHROMIUM, FLAGS, VIEWPORT
+    from tests.e2e.conftest import CHROMIUM, FLAGS, VIEWPORT, tab
 
     server, app = create_app(port=0)
     app.start()
@@ -32,7 +32,7 @@ def main(out: str = str(ROOT / "docs" / "screenshot.png")) -> None:
             page.wait_for_selector("canvas", state="attached", timeout=180_000)
             page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                                    timeout=180_000)
-            page.get_by_role("tab", name="Query").click()
+            tab(page, "Query")
             page.get_by_text("Quaternion [w, x, y, z]").wait_for(timeout=180_000)
             time.sleep(8.0)
             # hide viser's "Software WebGL rendering detected" toast (SwiftShader here)

@@ -61,7 +61,7 @@ def test_joint_sliders_drive_the_query(robot_page):
     server, app, page = robot_page
     query = app.tab(QueryTab)
     tab(page, "Query")
-    page.get_by_text("Joints drive the query").wait_for()
+    page.get_by_text("Drive the query").wait_for()
     before = np.array(app.state.query.position)
     sliders = page.get_by_role("slider")
     slider = page.locator("xpath=//label[normalize-space(.)='j1']/ancestor::div[contains("
