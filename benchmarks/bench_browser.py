@@ -12,7 +12,9 @@ machines; the absolute times depend on the load (reported).
     python benchmarks/bench_browser.py --quick --out benchmarks/results/browser.md
 
 "Switch" is the time from choosing the synthetic helix in tab 1 until both tabs show its
-status (the fit included), then the same back to the robot.
+status (the fit included), then the same back to the robot. The fits use qgmm's compute
+backend as configured: set ``QGMM_BACKEND=numpy`` to keep a slow numba path out of the scene
+figures (the results file says which was used).
 """
 
 from __future__ import annotations
@@ -118,8 +120,11 @@ def main() -> None:
         rows.append([key, f"{light:.2f} s", f"{heavy:.2f} s", f"{heavy / light:.1f}", target])
     text += markdown_table(["action", "light default view", "old heavy view",
                             "heavy / light", "target (light)"], rows)
-    text += (f"\n\nMedian of {repeats} runs each. Load average at the end (1/5/15 min): "
-             f"{load_average()}.\n")
+    import os
+
+    text += (f"\n\nMedian of {repeats} runs each; QGMM_BACKEND="
+             f"{os.environ.get('QGMM_BACKEND', 'unset (auto)')}. Load average at the end "
+             f"(1/5/15 min): {load_average()}.\n")
     emit(text, args.out)
 
 
