@@ -12,6 +12,15 @@ from qgmm import quaternion as Q
 threadpool_limits(1)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels():
+    """Compile (or load from numba's cache) the numba kernels once per session, so no
+    test that waits on a fit with a time limit (the app's) pays the first compile."""
+    from qgmm import kernels
+
+    kernels.warm_up()
+
+
 @pytest.fixture
 def pose_truth():
     """Three well-separated pose components in Space(position=3, orientation=quaternion)."""

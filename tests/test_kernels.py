@@ -250,10 +250,8 @@ def test_scoring_equals_the_numpy_path(pose_truth, variant, covariance_type):
 
 
 def test_scoring_with_a_zero_weight_component_matches(pose_truth):
-    model = QGMM(pose_truth.space, 3)
-    model.weights_ = np.array([0.6, 0.4, 0.0])
-    model.means_, model.covariances_ = pose_truth.means_, pose_truth.covariances_
-    model.precisions_cholesky_ = pose_truth.precisions_cholesky_
+    model = QGMM.from_parameters(pose_truth.space, np.array([0.6, 0.4, 0.0]),
+                                 pose_truth.means_, pose_truth.covariances_)
     Y = _pose_data(pose_truth, 500, seed=7)
     out = {}
     for backend in ("numpy", "numba"):

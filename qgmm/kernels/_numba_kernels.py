@@ -275,10 +275,8 @@ def _warm_regression(space, X) -> None:
     from ..mixture import QGMM
     from ..regression import _conditioner
 
-    model = QGMM(space, 2)
-    model.weights_ = np.array([0.5, 0.5])
-    model.means_ = X[:2].copy()
-    model.covariances_ = np.broadcast_to(np.eye(6), (2, 6, 6)).copy()
+    model = QGMM.from_parameters(space, np.array([0.5, 0.5]), X[:2].copy(),
+                                 np.broadcast_to(np.eye(6), (2, 6, 6)).copy())
     cond = _conditioner(model, ("position",), ("orientation",))
     for rows in (X[:1], X[:FEW_QUERIES + 1]):
         for want_cov in (True, False):
