@@ -33,7 +33,10 @@ def test_urdf_with_package_meshes_draws_a_skeleton_and_says_which_are_missing(ru
     links = scene.get_handle_by_name("/robot/links")
     joints = scene.get_handle_by_name("/robot/joints")
     assert links is not None and len(links.batched_positions) == 2  # base->arm, arm->tool
-    assert joints is not None and len(joints.batched_positions) == 3
+    assert joints is not None and len(joints.batched_positions) == 2  # j1, j2
+    q0 = app.tab(QueryTab).joint_values()
+    expect, _ = app.robot.robot.skeleton(q0)
+    np.testing.assert_allclose(joints.batched_positions, expect, atol=1e-6)
     text = app.tab(DataTab).meshes.content
     assert "mesh file(s) not found" in text and "package://tinybot/meshes/box.stl" in text
     # moving a joint moves the skeleton and (driving the query) the query pose
