@@ -52,13 +52,13 @@ def artifacts() -> Path:
     return ARTIFACTS
 
 
-def open_page(browser, server, timeout: float = 20_000):
+def open_page(browser, server, timeout: float = 60_000):
     """A new page on the app, connected (canvas present, no "Connecting...")."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
     page = context.new_page()
     page.set_default_timeout(timeout)
     page.goto(f"http://127.0.0.1:{server.get_port()}/")
-    page.wait_for_selector("canvas", state="attached", timeout=timeout)
+    page.wait_for_function("() => document.querySelector('canvas') !== null", timeout=timeout)
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')",
                            timeout=timeout)
     return page

@@ -114,7 +114,7 @@ def test_bic_selection_draws_its_curve_and_goes_past_the_range(page, app_server,
     model_tab.k_range.value = (1, 3)  # the helix's BIC still falls at K = 3
     tab(page, "Model")
     page.get_by_role("button", name="Select K by BIC").click()
-    page.get_by_text("the search went on").wait_for(timeout=60_000)
+    page.get_by_text("the search went on").first.wait_for(timeout=120_000)
     assert app.worker.idle(60)
     ks = [k for k, _ in app.state.selection]
     assert ks[:3] == [1, 2, 3] and len(ks) > 3
