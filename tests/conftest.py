@@ -51,7 +51,8 @@ def pytest_addoption(parser):
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--fuzz-long") or "fuzz_long" in (config.option.markexpr or ""):
         return
-    skip = pytest.mark.skip(reason="long fuzz case: run with --fuzz-long or -m fuzz_long")
-    for item in items:
-        if "fuzz_long" in item.keywords:
-            item.add_marker(skip)
+    # Deselected rather than skipped: thousands of "s" would bury the default run's output.
+    long_cases = [item for item in items if "fuzz_long" in item.keywords]
+    if long_cases:
+        config.hook.pytest_deselected(items=long_cases)
+        items[:] = [item for item in items if "fuzz_long" not in item.keywords]
