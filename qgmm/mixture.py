@@ -1071,21 +1071,30 @@ class _JointDistance:
 
 def _kmeans(space: Space, X: Array, weights: Array, K: int, distance: _JointDistance,
             rng: np.random.Generator, n_lloyd: int = 10) -> tuple[Array, NDArray[np.intp]]:
-    """k-means++ seeding then Lloyd iterations with the joint distance."""
+    """Greedy k-means++ seeding then Lloyd iterations with the joint distance.
+
+    Greedy as scikit-learn's ``_kmeans_plusplus``: each new centre is the best of
+    ``2 + int(ln K)`` candidates drawn with probability ∝ weight x squared distance
+    to the closest centre so far (the one that lowers the total most).
+    """
     N = X.shape[0]
     p = weights / weights.sum()
+    n_trials = 2 + int(np.log(K))
     centers = np.empty((K, X.shape[1]))
     centers[0] = X[rng.choice(N, p=p)]
     closest = distance(X, centers[:1])[0]
     for k in range(1, K):
-        mass = closest * weights
-        total = mass.sum()
+        mass = np.cumsum(closest * weights)
+        total = mass[-1]
         if total <= 0:  # fewer distinct points than components
-            choice = rng.choice(N, p=p)
+            candidates = rng.choice(N, size=n_trials, p=p)
         else:
-            choice = rng.choice(N, p=mass / total)
-        centers[k] = X[choice]
-        closest = np.minimum(closest, distance(X, centers[k:k + 1])[0])
+            candidates = np.minimum(np.searchsorted(mass, rng.uniform(size=n_trials) * total),
+                                    N - 1)
+        trial = np.minimum(closest[None, :], distance(X, X[candidates]))  # (n_trials, N)
+        best = int(np.argmin(trial @ weights))
+        centers[k] = X[candidates[best]]
+        closest = trial[best]
     labels = np.argmin(distance(X, centers), axis=0)
     for _ in range(n_lloyd):
         resp = np.zeros((K, N))

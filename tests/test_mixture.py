@@ -418,3 +418,27 @@ def test_from_parameters_diag_and_option_errors():
         QGMM.from_parameters(space, w, m, c, n_components=2)
     with pytest.raises(ValueError, match="space must be a qgmm.Space"):
         QGMM.from_parameters({"position": 3}, w, m, c)
+
+
+def test_greedy_kmeans_plus_plus_recovers_separated_pose_clusters_for_every_seed():
+    """Three well-separated pose clusters (weights 0.5/0.3/0.2): plain k-means++ put two
+    seeds in one cluster for 35 of 1000 seeds (8 of these 200) and EM never recovered;
+    greedy k-means++ (2 + ln K candidates per centre) fails for 1 of 1000 seeds (measured,
+    seed 493), none of these 200."""
+    from known_models import make_model
+
+    space = Space(position=3, orientation="quaternion")
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.2, 0.0], [0.0, 1.0, 0.5]])
+    truth = make_model(space, [0.5, 0.3, 0.2],
+                       np.column_stack([positions, Q.random(3, np.random.default_rng(42))]),
+                       np.stack([np.diag([0.01] * 3 + [0.02] * 3)] * 3))
+    X, _ = truth.sample(600, random_state=0)
+    failed = []
+    for seed in range(200):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model = QGMM(space, 3, random_state=seed, tol=1e-3).fit(X)
+        gap = np.linalg.norm(model.means_[:, None, :3] - positions[None], axis=2).min(axis=0)
+        if gap.max() > 0.1:
+            failed.append(seed)
+    assert failed == []
