@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import gaussian, kernels
 from . import quaternion as quat
+from ._threads import single_blas_thread
 from .space import Space
 from .tangent import Charts, exp_at
 
@@ -338,6 +339,7 @@ class QGMM:
             self._set_parameters(*state["_fitted"][:3])
 
     # ------------------------------------------------------------------ fit
+    @single_blas_thread()  # small matrices: BLAS threads only cost time (see _threads.py)
     def fit(
         self,
         X: ArrayLike | Mapping[str, ArrayLike],
@@ -758,6 +760,7 @@ class QGMM:
         return QGMM.from_parameters(space, weights, means, covariances, covariance_type, **params)
 
     # ----------------------------------------------------------- regression
+    @single_blas_thread()
     def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
                 covariance: bool = True):
         """Gaussian mixture regression: the distribution of ``output`` given ``inputs``.

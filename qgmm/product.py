@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import gaussian
+from ._threads import single_blas_thread
 from .regression import chart_jacobian_inverse
 from .tangent import exp_at, log_from
 
@@ -48,6 +49,7 @@ GAUSS_HERMITE_POINTS = 9
 WIDE_PRODUCT_RAD = np.radians(15.0)
 
 
+@single_blas_thread()
 def product(a, b, steps: int = PRODUCT_STEPS):
     """The normalised product of two fitted mixtures over the same variables.
 

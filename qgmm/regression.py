@@ -112,16 +112,16 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     with np.errstate(divide="ignore"):
         log_pi = np.log(model.weights_)
     means_out = model.means_[:, space.ambient_index(outputs)]
-    blocks, a, t = [], 0, 0
-    for n in outputs:
-        if space.is_quaternion(n):
-            w = quat.right_matrix(means_out[:, a:a + 4])  # exp(u/2) ⊗ mu_k = W(mu_k) exp(u/2)
+    blocks = []
+    layout = space.layout(outputs)
+    for v in layout:
+        a, t = v.ambient.start, v.tangent.start
+        if v.is_quaternion:
+            w = quat.right_matrix(means_out[:, v.ambient])  # exp(u/2) ⊗ mu_k = W(mu_k) exp(u/2)
             blocks.append(_Block(True, a, t, 4, w))
-            a, t = a + 4, t + 3
         else:
-            d = space.dim(n)
-            blocks.append(_Block(False, a, t, d, means_out[:, a:a + d, None].copy()))
-            a, t = a + d, t + d
+            blocks.append(_Block(False, a, t, v.ambient_dim, means_out[:, v.ambient, None].copy()))
+    a, t = layout[-1].ambient.stop, layout[-1].tangent.stop
     result = _Conditioner(
         inputs, outputs, space.subspace(outputs), log_pi,
         Charts(space, model.means_[:, space.ambient_index(inputs)], inputs),

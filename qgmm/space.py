@@ -23,13 +23,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
 
-__all__ = ["Space", "QUATERNION"]
+__all__ = ["Space", "QUATERNION", "VariableLayout"]
 
 QUATERNION = "quaternion"
 
 
 @dataclass(frozen=True)
-class _Variable:
+class VariableLayout:
+    """Where one variable sits: its data columns ``ambient`` and tangent (covariance)
+    columns ``tangent``, as slices into the concatenation of the variables laid out."""
+
     name: str
     kind: str  # "euclidean" or "quaternion"
     ambient: slice
@@ -48,6 +51,16 @@ class _Variable:
         return self.kind == QUATERNION
 
 
+def _lay_out(variables: Iterable[tuple[str, str, int]]) -> tuple[VariableLayout, ...]:
+    """The one offset walk: ``(name, kind, ambient width)`` side by side."""
+    out, a, t = [], 0, 0
+    for name, kind, width in variables:
+        t_width = 3 if kind == QUATERNION else width
+        out.append(VariableLayout(name, kind, slice(a, a + width), slice(t, t + t_width)))
+        a, t = a + width, t + t_width
+    return tuple(out)
+
+
 class Space:
     """Named variables, in keyword order: ``Space(time=1, position=3, orientation="quaternion")``.
 
@@ -62,8 +75,7 @@ class Space:
     def __init__(self, **variables: int | str) -> None:
         if not variables:
             raise ValueError("a Space needs at least one variable, e.g. Space(position=3)")
-        self._vars: dict[str, _Variable] = {}
-        a = t = 0
+        specs = []
         for name, spec in variables.items():
             if isinstance(spec, str):
                 if spec != QUATERNION:
@@ -71,18 +83,18 @@ class Space:
                         f"variable {name!r}: unknown kind {spec!r}; use an int dimension "
                         f"or {QUATERNION!r}"
                     )
-                var = _Variable(name, QUATERNION, slice(a, a + 4), slice(t, t + 3))
+                specs.append((name, QUATERNION, 4))
             elif isinstance(spec, (int, np.integer)) and not isinstance(spec, bool) and spec > 0:
-                spec = int(spec)
-                var = _Variable(name, "euclidean", slice(a, a + spec), slice(t, t + spec))
+                specs.append((name, "euclidean", int(spec)))
             else:
                 raise ValueError(
                     f"variable {name!r}: dimension must be a positive int or {QUATERNION!r}, "
                     f"got {spec!r}"
                 )
-            self._vars[name] = var
-            a, t = var.ambient.stop, var.tangent.stop
-        self._ambient_dim, self._tangent_dim = a, t
+        full = _lay_out(specs)
+        self._vars: dict[str, VariableLayout] = {v.name: v for v in full}
+        self._layouts: dict[tuple[str, ...], tuple[VariableLayout, ...]] = {self.names: full}
+        self._ambient_dim, self._tangent_dim = full[-1].ambient.stop, full[-1].tangent.stop
 
     # ---------------------------------------------------------------- layout
     @property
@@ -108,7 +120,23 @@ class Space:
     def euclidean_names(self) -> tuple[str, ...]:
         return tuple(n for n, v in self._vars.items() if not v.is_quaternion)
 
-    def _var(self, name: str) -> _Variable:
+    def layout(self, names: Iterable[str] | None = None) -> tuple[VariableLayout, ...]:
+        """The column blocks of ``names`` (default: all variables) laid side by side in the
+        order given: ``ambient`` and ``tangent`` slices into that concatenation.
+
+            >>> q = Space(t=1, q="quaternion").layout(["q"])[0]
+            >>> q.ambient, q.tangent
+            (slice(0, 4, None), slice(0, 3, None))
+        """
+        key = self.names if names is None else tuple(names)
+        found = self._layouts.get(key)
+        if found is None:
+            found = _lay_out((n, self._var(n).kind, self.dim(n)) for n in key)
+            if len(self._layouts) < 64:
+                self._layouts[key] = found
+        return found
+
+    def _var(self, name: str) -> VariableLayout:
         try:
             return self._vars[name]
         except KeyError:
@@ -263,20 +291,19 @@ class Space:
         # a 10^7-row fit should not hold the data twice.
         out = arr
         owned = not (isinstance(X, np.ndarray) and np.may_share_memory(arr, X))
-        offset = 0
-        for n in names:
-            d = self.dim(n)
-            if self.is_quaternion(n):
-                block = out[:, offset:offset + d]
+        for var in self.layout(names):
+            if var.is_quaternion:
+                n, cols = var.name, var.ambient
+                block = out[:, cols]
                 with np.errstate(over="ignore"):
                     norm = np.sqrt(np.einsum("ij,ij->i", block, block))
                 huge = np.flatnonzero(~np.isfinite(norm))
                 if huge.size:  # components above 1e154 overflow the norm: scale those rows
                     if not owned:
                         out, owned = out.copy(), True
-                    rows = out[huge, offset:offset + d]
+                    rows = out[huge, cols]
                     rows /= np.max(np.abs(rows), axis=1, keepdims=True)
-                    out[huge, offset:offset + d] = rows
+                    out[huge, cols] = rows
                     norm[huge] = np.sqrt(np.einsum("ij,ij->i", rows, rows))
                 zero = np.flatnonzero(norm < 1e-12)
                 if zero.size:
@@ -287,29 +314,19 @@ class Space:
                 if np.any(np.abs(norm - 1.0) > 4 * np.finfo(float).eps):
                     if not owned:
                         out, owned = out.copy(), True
-                    out[:, offset:offset + d] /= norm[:, None]
-            offset += d
+                    out[:, cols] /= norm[:, None]
         return out
 
     def _locate(self, names: tuple[str, ...], col: int) -> tuple[str, int]:
-        offset = 0
-        for n in names:
-            d = self.dim(n)
-            if col < offset + d:
-                return n, col - offset
-            offset += d
+        for var in self.layout(names):
+            if col < var.ambient.stop:
+                return var.name, col - var.ambient.start
         raise IndexError(col)
 
     def split(self, X: NDArray[np.float64], names: Iterable[str] | None = None
               ) -> dict[str, NDArray[np.float64]]:
         """Inverse of concatenation: ``(N, d)`` array -> ``{name: (N, dim)}`` views."""
-        names = self.names if names is None else tuple(names)
-        out, offset = {}, 0
-        for n in names:
-            d = self.dim(n)
-            out[n] = X[..., offset:offset + d]
-            offset += d
-        return out
+        return {var.name: X[..., var.ambient] for var in self.layout(names)}
 
     def canonicalize(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         """Copy of ``(..., ambient_dim)`` samples with every quaternion made canonical (w >= 0)."""

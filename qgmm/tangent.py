@@ -36,18 +36,16 @@ class Charts:
         self.means = means  # (K, a) ambient means of these variables (for compiled kernels)
         self.K = means.shape[0]
         self.blocks: list[tuple[bool, int, int, int, Array]] = []  # quat?, a, t, d, data
-        a = t = 0
-        for v in self.names:
-            d = space.dim(v)
-            if space.is_quaternion(v):
-                right = quat.right_matrix(quat.conjugate(means[:, a:a + 4]))  # (K, 4, 4)
+        for v in space.layout(self.names):
+            a, t = v.ambient.start, v.tangent.start
+            if v.is_quaternion:
+                right = quat.right_matrix(quat.conjugate(means[:, v.ambient]))  # (K, 4, 4)
                 stacked = np.ascontiguousarray(np.swapaxes(right, 0, 1).reshape(4 * self.K, 4))
                 self.blocks.append((True, a, t, 3, stacked))  # row (c, k) of q ⊗ conj(mu_k)
-                a, t = a + 4, t + 3
             else:
-                self.blocks.append((False, a, t, d, np.ascontiguousarray(means[:, a:a + d, None])))
-                a, t = a + d, t + d
-        self.width = t
+                self.blocks.append((False, a, t, v.ambient_dim,
+                                    np.ascontiguousarray(means[:, v.ambient, None])))
+        self.width = space.layout(self.names)[-1].tangent.stop
 
     def tangent(self, XT: Array) -> Array:
         """``(K, t, n)`` tangent vectors of the transposed chunk ``XT (a, n)``."""
@@ -97,15 +95,11 @@ def exp_at(space: Space, base: Array, Z: Array, names: Sequence[str] | None = No
     names = space.names if names is None else tuple(names)
     lead = np.broadcast_shapes(base.shape[:-1], Z.shape[:-1])
     out = np.empty((*lead, base.shape[-1]))
-    a = t = 0
-    for v in names:
-        d = space.dim(v)
-        if space.is_quaternion(v):
-            out[..., a:a + 4] = quat.exp_map(base[..., a:a + 4], Z[..., t:t + 3])
-            a, t = a + 4, t + 3
+    for v in space.layout(names):
+        if v.is_quaternion:
+            out[..., v.ambient] = quat.exp_map(base[..., v.ambient], Z[..., v.tangent])
         else:
-            out[..., a:a + d] = base[..., a:a + d] + Z[..., t:t + d]
-            a, t = a + d, t + d
+            out[..., v.ambient] = base[..., v.ambient] + Z[..., v.tangent]
     return out
 
 
@@ -113,15 +107,11 @@ def log_from(space: Space, base: Array, X: Array, names: Sequence[str] | None = 
     """Tangent vectors of ``X`` at ``base`` (both (..., a), broadcast); returns (..., t)."""
     names = space.names if names is None else tuple(names)
     lead = np.broadcast_shapes(base.shape[:-1], X.shape[:-1])
-    width = sum(3 if space.is_quaternion(v) else space.dim(v) for v in names)
-    out = np.empty((*lead, width))
-    a = t = 0
-    for v in names:
-        d = space.dim(v)
-        if space.is_quaternion(v):
-            out[..., t:t + 3] = quat.log_map(base[..., a:a + 4], X[..., a:a + 4])
-            a, t = a + 4, t + 3
+    layout = space.layout(names)
+    out = np.empty((*lead, layout[-1].tangent.stop))
+    for v in layout:
+        if v.is_quaternion:
+            out[..., v.tangent] = quat.log_map(base[..., v.ambient], X[..., v.ambient])
         else:
-            out[..., t:t + d] = X[..., a:a + d] - base[..., a:a + d]
-            a, t = a + d, t + d
+            out[..., v.tangent] = X[..., v.ambient] - base[..., v.ambient]
     return out

@@ -442,3 +442,30 @@ def test_greedy_kmeans_plus_plus_recovers_separated_pose_clusters_for_every_seed
         if gap.max() > 0.1:
             failed.append(seed)
     assert failed == []
+
+
+def test_fit_runs_with_one_blas_thread_and_restores_the_limit(monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from qgmm import _threads
+
+    def blas_threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    X = blobs(300)
+    seen = []
+    with threadpool_limits(2, user_api="blas"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        QGMM(Space(x=3), 2, random_state=0, max_iter=3, tol=0.0).fit(
+            X, callback=lambda p: seen.append(blas_threads()))
+        assert blas_threads() == {2}  # restored
+    assert seen and all(s == {1} for s in seen)
+    # without threadpoolctl the same fit runs unlimited
+    monkeypatch.setattr(_threads, "_controller", False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        plain = QGMM(Space(x=3), 2, random_state=0, max_iter=3, tol=0.0).fit(X)
+        limited = QGMM(Space(x=3), 2, random_state=0, max_iter=3, tol=0.0)
+        monkeypatch.undo()
+        limited.fit(X)
+    np.testing.assert_allclose(plain.means_, limited.means_, rtol=1e-12)

@@ -13,7 +13,6 @@ the same from Python and returns a :class:`~qgmm.experiments.common.Result`.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 from pathlib import Path
 
@@ -50,10 +49,9 @@ def single_thread_blas():
 
     The experiments fit thousands of small models (matrices of 3 to 10 rows);
     OpenBLAS's threads only add synchronisation there, and on a busy machine
-    they made the fits 20x slower in our measurements.
+    they made the fits 20x slower in our measurements. (``QGMM.fit`` and ``regress``
+    take the same limit themselves; this covers the baselines' code between them.)
     """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: the experiments run the same, only slower
-        return contextlib.nullcontext()
-    return threadpool_limits(1)
+    from .._threads import single_blas_thread
+
+    return single_blas_thread()
