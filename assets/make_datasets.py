@@ -3,7 +3,7 @@
     python assets/make_datasets.py            # all three
     python assets/make_datasets.py full_turn  # one of: full_turn demos reachable
 
-- ``full_turn.csv``: method.md §5.1. ``t`` uniform in [0, 2π) (sorted), the
+- ``full_turn.csv``: docs/model.md#experiment-rotation. ``t`` uniform in [0, 2π), the
   orientation ``R_z(t)`` perturbed by a world-frame rotation vector with
   independent N(0, (2°)²) components, quaternions taken from the noisy rotation
   matrices (so ``w >= 0`` as a sensor reports them). N = 1000. No position.

@@ -8,7 +8,7 @@ log map, integration the exp map and averaging Markley's eigenvector mean.
     >>> space = Space(position=3, orientation="quaternion")
 
 Conventions: quaternions scalar first ``[w, x, y, z]``; tangent vectors of
-orientations are world-frame rotation vectors in radians. See ``docs/method.md``.
+orientations are world-frame rotation vectors in radians. See ``docs/model.md``.
 """
 
 from . import quaternion

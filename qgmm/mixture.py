@@ -9,7 +9,7 @@ component density is the tangent-space Gaussian ``N(z_k(x); 0, Σ_k)`` with
 to the tangent coordinates and is not renormalised on SO(3), which is harmless
 for components much narrower than a half turn.
 
-EM follows Kim, Haschke and Ritter (2017); see ``docs/method.md``. One
+EM follows Kim, Haschke and Ritter (2017); see ``docs/model.md#em``. One
 iteration is two passes over the data in chunks, each summing per-chunk
 sufficient statistics (so memory stays bounded and the same code could run over
 the chunks of a distributed array):

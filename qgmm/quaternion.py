@@ -1,6 +1,6 @@
 """Unit-quaternion algebra, batched over leading axes.
 
-Conventions (binding for the whole package; see ``docs/method.md``):
+Conventions (binding for the whole package; see ``docs/model.md#conventions``):
 
 - A quaternion is an array whose last axis has length 4, **scalar first**
   ``[w, x, y, z]``, Hamilton product, unit norm. scipy's ``Rotation`` is scalar
@@ -326,7 +326,7 @@ def right_matrix(p: ArrayLike) -> Array:
 def transport(g: ArrayLike, h: ArrayLike) -> Array:
     """Parallel transport of world-frame tangent vectors from ``g`` to ``h``.
 
-    Along the geodesic of the 3-sphere (method.md §3): with ``a`` the body-chart
+    Along the geodesic of the 3-sphere (docs/model.md#transport): with ``a`` the body-chart
     log of ``h`` at ``g`` embedded in R^4, ``m = |a|`` and ``â = a / m``,
     ``R = I - sin(m) g âᵀ - (1 - cos m) â âᵀ``; restricted to the tangent
     spaces and expressed in this package's world chart.

@@ -1,6 +1,6 @@
 """Gaussian mixture regression (GMR) on Euclidean and quaternion variables.
 
-For a query ``x_I`` (method.md §3):
+For a query ``x_I`` (docs/model.md#regression):
 
 1. responsibilities ``h_k ∝ pi_k N(z_k^I; 0, Σ_k^II)``, with ``z_k^I`` the
    input part of the tangent vector at component ``k``;
@@ -35,6 +35,8 @@ Array = NDArray[np.float64]
 
 #: Queries per batch inside ``regress``: bounds the (K, t, t, M) temporaries.
 QUERY_CHUNK = 2048
+#: Eigen-residual above which ``blend_quaternions`` falls back from power iteration to eigh.
+BLEND_RESIDUAL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -393,7 +395,7 @@ def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
     The top eigenvector of ``S = Σ_k h_k q_k q_kᵀ`` by power iteration on ``S⁸``
     (same eigenvectors, eigenvalue ratios to the 8th power) from the
     sign-aligned weighted sum, a close start. Queries whose eigen-residual
-    ``|S v - (vᵀ S v) v|`` is still above 1e-12 (nearly equal top eigenvalues:
+    ``|S v - (vᵀ S v) v|`` is still above ``BLEND_RESIDUAL`` (nearly equal top eigenvalues:
     an ill-defined blend) are solved with ``eigh``. Canonical output.
     """
     M = q.shape[2]
@@ -414,7 +416,7 @@ def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
     sv -= np.einsum("im,im->m", v, sv) * v
     residual = np.sqrt(np.einsum("im,im->m", sv, sv))
     v = np.ascontiguousarray(v.T)  # (M, 4)
-    todo = np.flatnonzero(residual > 1e-12)
+    todo = np.flatnonzero(residual > BLEND_RESIDUAL)
     if todo.size:
         v[todo] = quat.markley_from_scatter(np.moveaxis(scatter[:, :, todo], 2, 0))
     return quat.canonical(v)

@@ -176,7 +176,7 @@ def test_bad_regression_queries(pose_truth, inputs, output, message):
 
 
 def test_covariance_matches_a_direct_reference_with_s3_transport(pose_truth):
-    # Reference for step 4 of method.md §3, one query and one component at a time, with
+    # Reference for step 4 of docs/model.md#regression, one query and one component at a time, with
     # the S^3 parallel-transport formula (quaternion.transport) and scipy-free log maps.
     model = pose_truth
     P = np.random.default_rng(8).normal(scale=0.6, size=(30, 3))  # > 16 queries: power path

@@ -1,4 +1,4 @@
-"""The paper's three evaluations (method.md §5), reproducible from the command line.
+"""The paper's evaluations (docs/model.md#experiments), reproducible from the command line.
 
     python -m qgmm.experiments rotation  [--quick] [--out DIR] [--seeds 0 1 2]
     python -m qgmm.experiments reachable [--quick] [--out DIR] [--samples 1000000]

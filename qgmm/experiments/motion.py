@@ -1,4 +1,4 @@
-"""Experiment 3 (method.md §5.3): a motion model from demonstrations.
+"""Experiment 3 (docs/model.md#experiment-motion): a motion model from demonstrations.
 
 Leave-one-demonstration-out: for every demonstration of a set, each family
 (QGMM, raw-quaternion GMM, TRGMM, same EM settings) is fitted on the other

@@ -1,4 +1,4 @@
-"""Experiment 2 (method.md §5.2): the reachable space of a 7-DoF arm.
+"""Experiment 2 (docs/model.md#experiment-reachable): the reachable space of a 7-DoF arm.
 
 Joint vectors are drawn uniformly within the joint limits of the bundled
 7-DoF arm and mapped by forward kinematics to the hand pose (position in

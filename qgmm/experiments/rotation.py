@@ -1,4 +1,4 @@
-"""Experiment 1 (method.md §5.1): learning a rotation as a function of an angle.
+"""Experiment 1 (docs/model.md#experiment-rotation): learning a rotation from an angle.
 
 Input ``t`` in ``[0, 2π)``, output the rotation ``R(t)`` of a closed path in
 SO(3). Training data: ``N`` values of ``t`` drawn uniformly, each rotation
