@@ -29,9 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import gaussian
+from . import quaternion as quat
 from ._threads import single_blas_thread
 from .regression import chart_jacobian_inverse
-from .tangent import exp_at, log_from
+from .tangent import exp_at, log_from, rotvec_into
 
 __all__ = ["product", "PRODUCT_STEPS"]
 
@@ -84,8 +85,10 @@ def product(a, b, steps: int = PRODUCT_STEPS):
     prec_a, logdet_a, prec_b, logdet_b = prec_a[ia], logdet_a[ia], prec_b[ib], logdet_b[ib]
     quats = [space.tangent_columns(n) for n in space.quaternion_names]
 
+    charts_a, charts_b = _PairCharts(space, ma), _PairCharts(space, mb)
+
     def linearise(c):
-        za, zb = log_from(space, ma, c), log_from(space, mb, c)
+        za, zb = charts_a.tangent(c), charts_b.tangent(c)
         ja, jb = _jacobians(za, quats, D), _jacobians(zb, quats, D)
         ga = np.swapaxes(ja, 1, 2) @ prec_a  # J_aᵀ Σ_a⁻¹
         gb = np.swapaxes(jb, 1, 2) @ prec_b
@@ -128,6 +131,29 @@ def product(a, b, steps: int = PRODUCT_STEPS):
         weights /= total
         log_norm = float(top + np.log(total))
     return a._like(space, weights, c, cov, "full"), log_norm
+
+
+class _PairCharts:
+    """Tangent vectors of one point per pair at that pair's mean: ``(P, a) -> (P, D)``
+    (``log_from`` for matched rows, with the ``q ⊗ conj(mu)`` matrices set up once)."""
+
+    def __init__(self, space, means: Array) -> None:
+        self.layout = space.layout()
+        self.means = means
+        self.width = self.layout[-1].tangent.stop
+        self.right = {v.name: quat.right_matrix(quat.conjugate(means[:, v.ambient]))
+                      for v in self.layout if v.is_quaternion}
+
+    def tangent(self, points: Array) -> Array:
+        P = points.shape[0]
+        out = np.empty((P, self.width))
+        for v in self.layout:
+            if v.is_quaternion:
+                rel = np.einsum("pij,pj->ip", self.right[v.name], points[:, v.ambient])
+                rotvec_into(rel[:, :, None], out[:, v.tangent, None])
+            else:
+                out[:, v.tangent] = points[:, v.ambient] - self.means[:, v.ambient]
+        return out
 
 
 def _precision(model) -> tuple[Array, Array]:
