@@ -126,3 +126,34 @@ def test_product_errors(pose_truth):
         product(pose_truth, "model.json")
     with pytest.raises(ValueError, match="steps must be an integer"):
         product(pose_truth, pose_truth, steps=0)
+
+
+@pytest.mark.parametrize("space", [Space(t=1, position=3, orientation="quaternion"),
+                                   Space(a="quaternion", b="quaternion")],
+                         ids=["time-position-orientation", "two-quaternions"])
+def test_other_spaces_agree_with_monte_carlo(space):
+    """Euclidean variables besides the position (closed-form part of the overlap) and two
+    rotations (the degree-5 rule in 6 dimensions)."""
+    D = space.tangent_dim
+
+    def mixture(seed, shift):
+        r = np.random.default_rng(seed)
+        means = np.column_stack([Q.exp_map(Q.random(2, np.random.default_rng(0)),
+                                           shift * r.normal(size=(2, 3)))
+                                 if space.is_quaternion(n) else
+                                 r.normal(scale=0.05, size=(2, space.dim(n)))
+                                 for n in space.names])
+        sd = np.concatenate([np.full(3, np.radians(25)) if space.is_quaternion(n)
+                             else np.full(space.dim(n), 0.05) for n in space.names])
+        covs = []
+        for _ in range(2):
+            S = random_spd(r, D, 1.0)
+            d = np.sqrt(np.diag(S))
+            covs.append((0.5 * S / np.outer(d, d) + 0.5 * np.eye(D)) * np.outer(sd, sd))
+        return make_model(space, r.dirichlet(3 * np.ones(2)), means, np.array(covs))
+
+    a, b = mixture(1, 0.0), mixture(2, 0.6)
+    _, log_norm = product(a, b)
+    estimate, se = monte_carlo_log_overlap(a, b, 300_000)
+    assert abs(log_norm - estimate) < 3 * se, (log_norm, estimate, se)
+    assert se < 0.02
