@@ -223,12 +223,11 @@ def _pick(groups: dict[tuple[str, str], dict[str, int]], kind: str, axes: str, w
 
 
 def _axis_name(kind: str, stem: str, axis: str, names: list[str], group: dict[str, int]) -> str:
-    """The name a missing column would have, spelled like its siblings (for messages)."""
+    """The name a missing column would have, spelled like a sibling (for messages)."""
     sibling = names[next(i for a, i in group.items() if a != "_optional")]
-    key = split_name(sibling)[0]
-    if kind == "quaternion" and stem in ("", "q") and key[-2:-1] == "q":
-        return f"q{axis}"
-    return key[:-1] + axis
+    m = _UNIT_RE.match(sibling)
+    bare = (m.group(1) if m else sibling).strip()
+    return bare[:-1] + (axis.upper() if bare[-1:].isupper() else axis)
 
 
 def to_relative_seconds(raw: NDArray, unit: str | None, column: str,

@@ -39,7 +39,7 @@ def load_kitti(text: Text, name: str) -> PoseData:
     source = text.source
     if not any(line.strip() and not line.lstrip().startswith("#") for _, line in text.head()):
         raise ValueError(f"{source}: empty file (no data rows)")
-    block, _ = read_table(text, None, 0, _FIELDS, range(12))
+    block, _ = read_table(text, None, 0, _FIELDS, range(12), layout="KITTI")
     if block.shape[0] == 0:
         raise ValueError(f"{source}: empty file (no data rows)")
     where = Lines(text, 1)
@@ -71,7 +71,8 @@ def _load_times(path: Path, n: int) -> tuple[np.ndarray, float]:
     from .csv_format import _stored_origin
 
     text = Text(str(path), path, None)
-    block, ints = read_table(text, None, 0, ("time",), [0], integer=0)
+    block, ints = read_table(text, None, 0, ("time",), [0], integer=0,
+                              layout="KITTI times")
     if block.shape[0] != n:
         raise ValueError(f"{path}: {block.shape[0]} time stamps for {n} poses in the KITTI file "
                          f"beside it")

@@ -153,7 +153,8 @@ def find_header(text: Text) -> tuple[int, list[str], str | None] | None:
 
 def read_table(text: Text, delim: str | None, skiprows: int, names: Sequence[str],
                used: Sequence[int], integer: int | None = None,
-               field_names: Sequence[str] | None = None) -> tuple[Array, NDArray | None]:
+               field_names: Sequence[str] | None = None,
+               layout: str | None = None) -> tuple[Array, NDArray | None]:
     """The columns ``used`` of the data rows after ``skiprows`` physical lines.
 
     Parameters
@@ -164,6 +165,8 @@ def read_table(text: Text, delim: str | None, skiprows: int, names: Sequence[str
     integer : a column (among ``used``) to return exactly as int64 as well, when
         its values are integers too large for float64 (nanosecond stamps).
     field_names : how to call the columns in messages (default ``names``).
+    layout : for files without a header, the format's name for messages
+        (``"TUM"``); ``None`` for a header line.
 
     Returns ``(block, ints)``, ``ints`` the int64 column or ``None``.
     Raises ``ValueError`` naming the first bad line and column.
@@ -171,12 +174,12 @@ def read_table(text: Text, delim: str | None, skiprows: int, names: Sequence[str
     labels = field_names or names
     out = _read_pandas(text, delim, skiprows, len(names), used, integer)
     if out is False:  # pandas refused the file: find out why (raises if a line is bad)
-        _diagnose(text, delim, skiprows, labels, used)
+        _diagnose(text, delim, skiprows, labels, used, layout)
     if out is None or out is False:
         out = _read_numpy(text, delim, skiprows, len(names), used, integer,
-                          lambda: _diagnose(text, delim, skiprows, labels, used))
+                          lambda: _diagnose(text, delim, skiprows, labels, used, layout))
     if out is None or np.isnan(out[0]).any():
-        _diagnose(text, delim, skiprows, labels, used)
+        _diagnose(text, delim, skiprows, labels, used, layout)
     if out is None:  # the diagnosis found nothing either
         raise ValueError(f"{text.source}: cannot read the table after line {skiprows}")
     return out
@@ -265,7 +268,7 @@ def _read_numpy(text, delim, skiprows, n_fields, used, integer, diagnose):
 
 
 def _diagnose(text: Text, delim: str | None, skiprows: int, names: Sequence[str],
-              used: Sequence[int]) -> None:
+              used: Sequence[int], layout: str | None = None) -> None:
     """Raise ``ValueError`` for the first line with a wrong number of fields or a
     non-numeric recognised cell; return when every line looks right."""
     source = text.source
@@ -277,8 +280,10 @@ def _diagnose(text: Text, delim: str | None, skiprows: int, names: Sequence[str]
         line_no = skiprows + 1 + offset
         cells = split_fields(stripped, delim, f"{source}, line {line_no}")
         if len(cells) != len(names):
+            where = f"as in the header ({', '.join(names)})" if layout is None else (
+                f"({layout}: {' '.join(names)})")
             raise ValueError(f"{source}, line {line_no}: {len(cells)} fields, expected "
-                             f"{len(names)} as in the header ({', '.join(names)})")
+                             f"{len(names)} {where}")
         for i in used:
             cell = cells[i].strip()
             try:

@@ -25,7 +25,8 @@ def load_tum(text: Text, name: str) -> PoseData:
     source = text.source
     if not any(line.strip() and not line.lstrip().startswith("#") for _, line in text.head()):
         raise ValueError(f"{source}: empty file (no data rows)")
-    block, ints = read_table(text, None, 0, TUM_FIELDS, range(8), integer=0)
+    block, ints = read_table(text, None, 0, TUM_FIELDS, range(8), integer=0,
+                              layout="TUM")
     if block.shape[0] == 0:
         raise ValueError(f"{source}: empty file (no data rows)")
     time, origin = block[:, 0], 0.0
