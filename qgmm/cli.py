@@ -264,8 +264,12 @@ def _cmd_info(args) -> int:
 def _is_model_file(name: str) -> bool:
     """A ``.json`` file, or a file whose first non-blank character is ``{``; else pose data."""
     path = Path(name)
-    if path.suffix.lower() == ".json" or not path.is_file():
-        return path.suffix.lower() == ".json" or not _resolve_data(name).is_file()
+    if path.suffix.lower() == ".json":
+        return True
+    if path.is_dir():  # a ROS 2 bag
+        return False
+    if not path.is_file():
+        return not _resolve_data(name).exists()
     try:
         with open(path, "rb") as fh:
             head = fh.read(256).lstrip()

@@ -238,3 +238,61 @@ def test_cli_fit_and_info_on_a_bag(bags, tmp_path, capsys):
     assert err.startswith("qgmm: error:") and "several pose topics" in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "n.json").exists()
+
+
+@pytest.mark.parametrize("ros1", [False, True])
+def test_numpy_decoder_agrees_with_rosbags_deserialisation(tmp_path, monkeypatch, ros1):
+    """Fixed-layout types are decoded from the raw bytes with numpy; the result must be the
+    one rosbags' own deserialiser gives, with frame ids of different lengths (CDR padding)."""
+    from qgmm.data import rosbag as rb
+
+    m = Messages(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE, ros1=ros1)
+    T = m.T
+    frames = ["a", "abcde", "ab", "abcdefgh"]
+    cov = np.zeros(36)
+    twist = T["geometry_msgs/msg/TwistWithCovariance"](
+        twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](1, 2, 3),
+                                           angular=T["geometry_msgs/msg/Vector3"](4, 5, 6)),
+        covariance=np.arange(36.0))
+    topics = {
+        "/pose": ("geometry_msgs/msg/PoseStamped",
+                  [T["geometry_msgs/msg/PoseStamped"](header=m.header(i, frames[i % 4]),
+                                                      pose=m.pose(i)) for i in range(N)]),
+        "/cov": ("geometry_msgs/msg/PoseWithCovarianceStamped",
+                 [T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+                     header=m.header(i, frames[i % 4]),
+                     pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                         pose=m.pose(i), covariance=np.arange(36.0))) for i in range(N)]),
+        "/odom": ("nav_msgs/msg/Odometry",
+                  [T["nav_msgs/msg/Odometry"](
+                      header=m.header(i, frames[i % 4]), child_frame_id=frames[(i + 1) % 4],
+                      pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=m.pose(i),
+                                                                     covariance=cov),
+                      twist=twist) for i in range(N)]),
+        "/tf1": ("geometry_msgs/msg/TransformStamped",
+                 [m.transform(i, frames[i % 4], frames[(i + 2) % 4]) for i in range(N)]),
+    }
+    path = tmp_path / ("mixed.bag" if ros1 else "mixed")
+    with (Writer1(path) if ros1 else Writer(path, version=9)) as w:
+        for topic, (msgtype, msgs) in topics.items():
+            conn = w.add_connection(topic, msgtype, typestore=m.ts)
+            for i, msg in enumerate(msgs):
+                w.write(conn, int(m.stamps[i]), m.serialize(msg, msgtype))
+    decoded = []
+    real = rb._decode_fixed
+    monkeypatch.setattr(rb, "_decode_fixed", lambda *a, **k: decoded.append(real(*a, **k))
+                        or decoded[-1])
+    for topic in topics:
+        fast = load_poses(path, topic=topic, parent_frame="abcde")
+        assert decoded[-1] is not None, topic  # the numpy decoder did the work
+        with monkeypatch.context() as patch:
+            patch.setattr(rb, "_FIXED_TAIL", {})
+            slow = load_poses(path, topic=topic, parent_frame="abcde")
+        rows = np.arange(1, N, 4)
+        for data in (fast, slow):
+            assert np.array_equal(data.positions, m.p[rows]), topic
+            ns = np.round(data.time * 1e9).astype(np.int64) + int(data.time_origin) * 10**9
+            assert np.array_equal(ns, m.stamps[rows]), topic
+        assert np.array_equal(fast.quaternions, slow.quaternions), topic
+    child = load_poses(path, topic="/odom", parent_frame="abcde", child_frame="ab")
+    assert len(child) == len(rows)

@@ -232,7 +232,12 @@ def load_bag(path: Path | None, raw: bytes | None, source: str, name: str,
                 raise ValueError(f"{source}: no pose topic {topic!r}; {_describe(topics)}")
             chosen = match[0]
         connections = [c for c in reader.connections if c.topic == chosen.topic]
-        rows = _collect(reader, connections, chosen.msgtype)
+        rows = None
+        if chosen.msgtype in _FIXED_TAIL:
+            raws = [data for _, _, data in reader.messages(connections=connections)]
+            rows = _decode_fixed(raws, chosen.msgtype, ros2=bool(reader.is2))
+        if rows is None:
+            rows = _collect(reader, connections, chosen.msgtype)
     stamps, values, pairs = rows
     want = (None if parent_frame is None else _frame(parent_frame),
             None if child_frame is None else _frame(child_frame))
@@ -304,3 +309,84 @@ def _collect(reader, connections, msgtype: str):
                     _frame(tf.child_frame_id))
     return (np.array(stamps, dtype=np.int64), np.array(values, dtype=np.float64).reshape(-1, 7),
             pairs)
+
+
+#: Types whose pose is at a fixed distance from the end of the serialised message
+#: (everything after it is float64): (start, stop) of the 7 pose doubles counted
+#: from the end, and whether a child_frame_id string follows the header.
+_FIXED_TAIL = {"geometry_msgs/msg/PoseStamped": (56, 0, False),
+               "geometry_msgs/msg/PoseWithCovarianceStamped": (344, 288, False),
+               "nav_msgs/msg/Odometry": (680, 624, True),
+               "geometry_msgs/msg/TransformStamped": (56, 0, True)}
+
+
+def _decode_fixed(raws: list, msgtype: str, ros2: bool):
+    """Decode the messages of a fixed-tail type with numpy (no per-message deserialisation).
+
+    Both ROS 1 and little-endian CDR put the header stamp at bytes 4-12 and the
+    frame id's length at 12. Returns ``None`` (the caller then deserialises each
+    message) for big-endian CDR or any message whose layout does not add up.
+    """
+    n = len(raws)
+    if n == 0:
+        return None
+    lens = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+    if lens.min() < 16:
+        return None
+    buf = np.frombuffer(b"".join(raws), dtype=np.uint8)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    if ros2 and not (np.all(buf[starts] == 0) and np.all(buf[starts + 1] == 1)):
+        return None  # not CDR little endian
+
+    def u32(offsets):
+        return buf[offsets[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+
+    sec = u32(starts + 4)
+    if ros2:
+        sec = sec.astype(np.uint32).view(np.int32).astype(np.int64)  # builtin_interfaces: int32
+    nsec = u32(starts + 8)
+    flen = u32(starts + 12)
+    head, tail, has_child = _FIXED_TAIL[msgtype]
+    end = 16 + flen
+    child_pos = end
+    if ros2:  # CDR aligns the next uint32 to 4 bytes counted after the 4-byte encapsulation
+        child_pos = 4 + -(-(end - 4) // 4) * 4
+    clen = np.zeros(n, dtype=np.int64)
+    if has_child:
+        if np.any(child_pos + 4 > lens):
+            return None
+        clen = u32(starts + child_pos)
+        end = child_pos + 4 + clen
+    if np.any(end + head > lens) or np.any(nsec >= 1_000_000_000):
+        return None
+    offsets = starts + lens - head
+    values = buf[offsets[:, None] + np.arange(56)].copy().view("<f8")  # x y z, qx qy qz qw
+    values = values[:, [0, 1, 2, 6, 3, 4, 5]]
+    stamps = sec * 1_000_000_000 + nsec
+    frames = _strings(buf, starts + 16, flen, ros2)
+    children = _strings(buf, starts + child_pos, clen, ros2, skip=4) if has_child \
+        else [""] * n
+    return stamps, values, list(zip(frames, children, strict=True))
+
+
+def _strings(buf: np.ndarray, offsets: np.ndarray, lengths: np.ndarray, ros2: bool,
+             skip: int = 0) -> list[str]:
+    """The strings at ``offsets + skip`` of the given lengths, decoded once per distinct value
+    (frame ids repeat: a topic usually has one or two)."""
+    out = np.empty(len(offsets), dtype=object)
+    for length in np.unique(lengths).tolist():
+        rows = np.flatnonzero(lengths == length)
+        if length == 0:
+            out[rows] = ""
+            continue
+        block = buf[(offsets[rows] + skip)[:, None] + np.arange(length)]
+        if (block == block[0]).all():  # the usual case: one frame id
+            unique, inverse = block[:1], np.zeros(len(rows), dtype=np.intp)
+        else:
+            keys = np.ascontiguousarray(block).view(f"V{length}")[:, 0]
+            unique_keys, inverse = np.unique(keys, return_inverse=True)
+            unique = unique_keys.view(np.uint8).reshape(-1, length)
+        text = [_frame(bytes(u).rstrip(b"\x00").decode("utf-8", "replace") if ros2
+                       else bytes(u).decode("utf-8", "replace")) for u in unique]
+        out[rows] = np.array(text, dtype=object)[inverse.reshape(-1)]
+    return out.tolist()
