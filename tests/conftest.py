@@ -12,6 +12,15 @@ from qgmm import quaternion as Q
 threadpool_limits(1)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_kernels():
+    """Compile (or load from numba's cache) the numba kernels once per session, so no
+    test that waits on a fit with a time limit (the app's) pays the first compile."""
+    from qgmm import kernels
+
+    kernels.warm_up()
+
+
 @pytest.fixture
 def pose_truth():
     """Three well-separated pose components in Space(position=3, orientation=quaternion)."""
@@ -31,3 +40,18 @@ def pose_truth():
         covs.append(S)
     means = np.column_stack([positions, orientations])
     return make_model(space, [0.5, 0.3, 0.2], means, np.array(covs))
+
+
+# ---- fuzz suite (tests/fuzz): thousands more cases behind --fuzz-long or -m fuzz_long
+def pytest_addoption(parser):
+    parser.addoption("--fuzz-long", action="store_true", default=False,
+                     help="also run the long form of the fuzz suite (tests/fuzz)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--fuzz-long") or "fuzz_long" in (config.option.markexpr or ""):
+        return
+    skip = pytest.mark.skip(reason="long fuzz case: run with --fuzz-long or -m fuzz_long")
+    for item in items:
+        if "fuzz_long" in item.keywords:
+            item.add_marker(skip)
