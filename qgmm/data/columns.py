@@ -163,10 +163,10 @@ def plan_columns(names: Sequence[str], where: str) -> ColumnPlan:
         elif kind == "demo":
             plan.demo = i
         elif kind == "joint":
-            joints.append((int(axis), i))
+            joints.append((int(str(axis)), i))
         else:
             group = groups.setdefault(("quaternion" if kind == "rotation" else kind, stem), {})
-            group[axis] = i
+            group[str(axis)] = i
             if kind == "rotation":
                 group.setdefault("_optional", -1)
     plan.positions = _pick(groups, "position", "xyz", where, plan.names)

@@ -83,7 +83,9 @@ def _stored_origin(text: Text) -> float:
 def save_csv(path: Path, data: PoseData) -> None:
     """Columns ``t``, ``x y z``, ``qw qx qy qz``, ``demo``, ``joint0 ...`` (those present),
     floats as shortest round-trip text; a ``# time_origin:`` comment when it is not 0."""
-    header, cols, int_cols = [], [], []
+    header: list[str] = []
+    cols: list[np.ndarray] = []
+    int_cols: list[int] = []
     if data.time is not None:
         header.append("t")
         cols.append(data.time)

@@ -85,7 +85,7 @@ def load_poses(path_or_file: PathLike | IO[bytes], format: str | None = None, *,
     if format == "bag":
         return load_bag(path, raw, source, name, topic, parent_frame, child_frame)
     if format == "npz":
-        return load_npz(path if raw is None else io.BytesIO(raw), source, name)
+        return load_npz(_binary(path, raw), source, name)
     text = Text(source, path, raw)
     if format == "tum":
         return load_tum(text, name)
@@ -94,11 +94,20 @@ def load_poses(path_or_file: PathLike | IO[bytes], format: str | None = None, *,
     return load_csv(text, name)
 
 
+def _binary(path: Path | None, raw: bytes | None) -> Path | IO[bytes]:
+    """The file to open: the path, or the bytes in memory."""
+    if raw is not None:
+        return io.BytesIO(raw)
+    assert path is not None
+    return path
+
+
 def _guess_format(source: str, path: Path | None, raw: bytes | None) -> str:
     ext = Path(source).suffix.lower()
     if ext in _EXTENSIONS:
         return _EXTENSIONS[ext]
     if raw is None:
+        assert path is not None
         try:
             with open(path, "rb") as fh:
                 head = fh.read(65536)
@@ -107,7 +116,7 @@ def _guess_format(source: str, path: Path | None, raw: bytes | None) -> str:
     else:
         head = raw[:65536]
     if head.startswith(b"PK\x03\x04"):
-        return "bag" if zip_is_bag(path if raw is None else io.BytesIO(raw)) else "npz"
+        return "bag" if zip_is_bag(_binary(path, raw)) else "npz"
     if is_bag(head, None):
         return "bag"
     for line in head.decode("utf-8-sig", errors="replace").splitlines():

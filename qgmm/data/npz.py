@@ -41,7 +41,7 @@ def load_npz(file: Path | IO[bytes], source: str, name: str) -> PoseData:
             RuntimeError) as exc:
         raise ValueError(f"{source}: not a readable .npz archive ({_reason(exc)})") from None
     with archive:
-        members = {}
+        members: dict[str, zipfile.ZipInfo] = {}
         for info in archive.infolist():
             if info.filename.endswith(".npy"):
                 members.setdefault(info.filename[:-4], info)  # the first of duplicates

@@ -151,8 +151,8 @@ class PoseData:
             conversion; the caller must then not modify them.
         """
         data = object.__new__(cls)
-        data.positions, data.quaternions, data.time = positions, quaternions, time
-        data.demo, data.joints, data.name, data.time_origin = demo, joints, name, time_origin
+        vars(data).update(positions=positions, quaternions=quaternions, time=time, demo=demo,
+                          joints=joints, name=name, time_origin=time_origin)  # checked below
         _finish(data, row_label or (lambda row: f"row {row}"), source, columns, copy=copy)
         return data
 
@@ -307,7 +307,7 @@ class PoseData:
                                  f"{index.shape}")
             else:
                 index = index.astype(np.intp)
-        out = {}
+        out: dict[str, Any] = {}
         for key in _ARRAY_FIELDS:
             arr = getattr(self, key)
             out[key] = None if arr is None else arr[index]
@@ -382,13 +382,14 @@ def _finish(data: PoseData, where: Callable[[int], str], source: str,
             if wrong.size:
                 raise ValueError(f"{source}, {where(int(wrong[0]))}: demo label "
                                  f"{arr[wrong[0]].item()!r} is not an integer")
-            arr = as_int
+            data.demo = as_int
+            continue
         if key == "quaternions":
             arr = _unit_canonical(arr, source, where)
         setattr(data, key, arr)
 
 
-def _column_label(key: str, columns: dict[str, Sequence[str]], index: int | None) -> str:
+def _column_label(key: str, columns: Mapping[str, Sequence[str]], index: int | None) -> str:
     names = columns.get(key)
     if names is not None and index is not None and index < len(names):
         return f"column {names[index]!r}"

@@ -51,11 +51,12 @@ class OptionalDependencyError(ImportError, ValueError):
 
 
 class PoseTopic(NamedTuple):
-    """A pose-carrying topic of a bag: name, ROS message type and message count."""
+    """A pose-carrying topic of a bag: name, ROS message type (rosbags' spelling,
+    ``geometry_msgs/msg/PoseStamped``) and number of messages."""
 
     topic: str
     msgtype: str
-    count: int
+    message_count: int
 
 
 def _rosbags():
@@ -100,7 +101,11 @@ def _bag_path(path: Path | None, raw: bytes | None, source: str) -> Iterator[Pat
             raise ValueError(f"{source}: a folder without metadata.yaml is not a ROS 2 bag")
         yield path
         return
-    head = raw[:16] if raw is not None else _head(path)
+    if raw is None:
+        assert path is not None
+        head = _head(path)
+    else:
+        head = raw[:16]
     if head.startswith(b"PK\x03\x04"):
         with tempfile.TemporaryDirectory(prefix="qgmm-bag-") as tmp:
             yield _unzip(path if raw is None else _bytes_io(raw), Path(tmp), source)
@@ -117,7 +122,7 @@ def _bag_path(path: Path | None, raw: bytes | None, source: str) -> Iterator[Pat
         raise ValueError(f"{source}: not a ROS bag (no ROS 1, MCAP or SQLite signature)")
     with tempfile.TemporaryDirectory(prefix="qgmm-bag-") as tmp:
         target = Path(tmp) / f"upload{suffix}"
-        target.write_bytes(raw)
+        target.write_bytes(raw or b"")
         yield target
 
 
@@ -179,7 +184,8 @@ def _pose_topics(reader) -> list[PoseTopic]:
 
 
 def list_pose_topics(path_or_file: str | Path | IO[bytes]) -> list[PoseTopic]:
-    """The pose-carrying topics of a bag (``PoseTopic(topic, msgtype, count)``, by topic name).
+    """The pose-carrying topics of a bag (``PoseTopic(topic, msgtype, message_count)``), sorted
+    by topic name.
 
     ``path_or_file``: a ``.bag``/``.mcap``/``.db3`` file, a ROS 2 bag folder or a
     zip of one, or a binary file object holding one of those files.
@@ -206,7 +212,7 @@ def _describe(topics: list[PoseTopic]) -> str:
         return "the bag has no pose topics (types: " + ", ".join(
             t.split("/")[-1] for t in POSE_MESSAGE_TYPES) + ")"
     return "pose topics: " + "; ".join(f"{t.topic} ({t.msgtype.replace('/msg/', '/')}, "
-                                       f"{t.count} messages)" for t in topics)
+                                       f"{t.message_count} messages)" for t in topics)
 
 
 def _frame(name: str) -> str:
@@ -220,7 +226,7 @@ def load_bag(path: Path | None, raw: bytes | None, source: str, name: str,
     with _open(path, raw, source) as reader:
         topics = _pose_topics(reader)
         if topic is None:
-            candidates = [t for t in topics if t.count > 0] or topics
+            candidates = [t for t in topics if t.message_count > 0] or topics
             if len(candidates) != 1:
                 why = "several pose topics" if candidates else "no pose topic"
                 raise ValueError(f"{source}: {why}; choose one with topic= (--topic): "

@@ -38,6 +38,7 @@ class Text:
         if self._text is None:
             raw = self._raw
             if raw is None:
+                assert self.path is not None  # one of path and raw is given
                 try:
                     raw = self.path.read_bytes()
                 except OSError as exc:
