@@ -36,8 +36,8 @@ from common import (
     median_time,
 )
 
-from qgmm import QGMM, Space, load
-from qgmm.data import PoseData, load_poses, save_poses
+from qgmm import QGMM, load
+from qgmm.data import PoseData, load_poses, pose_space, save_poses
 from qgmm.data import text as text_module
 
 
@@ -136,7 +136,7 @@ def main() -> None:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model = QGMM(Space(position=3, orientation="quaternion"), 16, max_iter=5,
+            model = QGMM(pose_space(["position", "orientation"]), 16, max_iter=5,
                          random_state=0).fit(X[:20_000])
         path = tmp / "model.json"
         save = median_time(lambda: model.save(path), repeats=repeats)

@@ -171,6 +171,8 @@ class PoseData:
                 parts.append(key if arr.ndim == 1 else f"{key}{tuple(arr.shape[1:])}")
         if self.demo is not None and len(self):
             parts.append(f"{np.unique(self.demo).size} demos")
+        if self.time_origin:
+            parts.append(f"time_origin={self.time_origin!r}")
         return f"PoseData({self.name!r}: {', '.join(parts)})"
 
     @property
