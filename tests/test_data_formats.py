@@ -218,8 +218,26 @@ def test_kitti_round_trip(tmp_path):
     assert np.max(np.abs(again.quaternions - back.quaternions)) < 4e-16
 
 
+def test_nearest_rotation_is_the_polar_factor():
+    """Agrees with the SVD polar decomposition U V^T on perturbed rotations."""
+    from qgmm.data.kitti import nearest_rotations
+
+    rng = np.random.default_rng(3)
+    R = Rotation.random(500, random_state=3).as_matrix() + rng.normal(size=(500, 3, 3)) * 1e-4
+    U, _, Vt = np.linalg.svd(R)
+    X = nearest_rotations(R)
+    # both are backward stable: they agree to a few tens of ulps (the SVD's own error)
+    assert np.allclose(X, U @ Vt, rtol=0, atol=1e-14)
+    gram = np.matmul(X.transpose(0, 2, 1), X)
+    assert np.allclose(gram, np.eye(3), rtol=0, atol=5e-16)  # orthonormal to rounding
+    assert np.all(np.linalg.det(X) > 0)
+    exact = Rotation.random(5, random_state=4).as_matrix()
+    assert np.array_equal(nearest_rotations(exact), exact)  # orthonormal already: untouched
+
+
 @pytest.mark.parametrize("row, pattern", [
-    ("2 0 0 1 0 1 0 2 0 0 1 3", r"line 3: the 3x3 part is not a rotation matrix \(singular"),
+    ("2 0 0 1 0 1 0 2 0 0 1 3",
+     r"line 3: the 3x3 part is not a rotation matrix \(\|\|R\^T R - I\|\| = 3"),
     ("-1 0 0 1 0 1 0 2 0 0 1 3", r"line 3: .*a reflection"),
     ("1 0 0 1 0 1 0 2 0 0 1", r"line 3: 11 fields, expected 12"),
     ("1 0 0 1 0 1 0 nan 0 0 1 3", r"line 3: field 8 \(ty\) is nan"),

@@ -3,8 +3,9 @@
 No time stamps in the file; a ``<stem>_times.txt`` or ``times.txt`` beside it
 (one time in seconds a line, as in KITTI's ``sequences/NN/times.txt``) is read
 when present and has as many lines. Each ``R`` is projected onto the nearest
-rotation (SVD, the polar decomposition); a matrix further than
-:data:`ROTATION_TOL` from a rotation (or a reflection) is an error naming its line.
+rotation (the polar factor, by Newton-Schulz iteration: :func:`nearest_rotations`);
+a matrix with ``||R^T R - I||_F > 2 ROTATION_TOL`` or a reflection is an error
+naming its line.
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ from .text import Lines, Text, read_table, write_table
 
 __all__ = ["load_kitti", "save_kitti", "times_path", "ROTATION_TOL"]
 
-#: Largest accepted deviation of a singular value of ``R`` from 1 (KITTI files
-#: print 6-9 significant digits, so real rotations deviate by ~1e-6).
+#: About the largest accepted deviation of a singular value of ``R`` from 1 (the
+#: test is ``||R^T R - I||_F <= 2 ROTATION_TOL``; KITTI files print 6-9 significant
+#: digits, so real rotations deviate by ~1e-6).
 ROTATION_TOL = 1e-3
 _FIELDS = tuple(f"r{i}{j}" if j < 3 else f"t{'xyz'[i]}" for i in range(3) for j in range(4))
 
@@ -32,6 +34,40 @@ def times_path(path: Path) -> Path | None:
         if candidate.is_file() and candidate != path:
             return candidate
     return None
+
+
+def nearest_rotations(R: np.ndarray, source: str = "matrices",
+                      where=lambda row: f"row {row}") -> np.ndarray:
+    """The rotation nearest to each ``(N, 3, 3)`` matrix (the polar factor), vectorised.
+
+    A matrix is accepted when ``||R^T R - I||_F <= 2 ROTATION_TOL`` (so every singular
+    value is within about ``ROTATION_TOL`` of 1) and ``det R > 0``; the polar factor
+    then comes from the Newton-Schulz iteration ``X <- X (3 I - X^T X) / 2``, which
+    converges quadratically from such a start (a few matrix products, no SVD).
+    """
+    gram = np.matmul(R.transpose(0, 2, 1), R)
+    gram[:, [0, 1, 2], [0, 1, 2]] -= 1.0
+    off = np.sqrt(np.einsum("nij,nij->n", gram, gram))
+    det = np.linalg.det(R)
+    bad = ~(off <= 2 * ROTATION_TOL) | ~(det > 0)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        what = "a reflection (determinant < 0)" if det[row] < 0 else (
+            f"||R^T R - I|| = {off[row]:.3g}, more than {2 * ROTATION_TOL:g}")
+        raise ValueError(f"{source}, {where(row)}: the 3x3 part is not a rotation matrix "
+                         f"({what}; {int(bad.sum())} row(s) in all)")
+    X = np.array(R, dtype=np.float64)
+    todo = np.flatnonzero(off > 1e-15)
+    for _ in range(8):
+        if not todo.size:
+            break
+        Y = X[todo]
+        G = np.matmul(Y.transpose(0, 2, 1), Y)
+        X[todo] = 1.5 * Y - 0.5 * np.matmul(Y, G)
+        E = np.matmul(X[todo].transpose(0, 2, 1), X[todo])
+        E[:, [0, 1, 2], [0, 1, 2]] -= 1.0
+        todo = todo[np.max(np.abs(E), axis=(1, 2)) > 4e-16]
+    return X
 
 
 def load_kitti(text: Text, name: str) -> PoseData:
@@ -50,16 +86,8 @@ def load_kitti(text: Text, name: str) -> PoseData:
                          f"{block[row, col]} (expected a finite number)")
     M = block.reshape(-1, 3, 4)
     R, positions = M[:, :, :3], np.ascontiguousarray(M[:, :, 3])
-    U, S, Vt = np.linalg.svd(R)
-    det = np.linalg.det(U @ Vt)
-    off = (np.max(np.abs(S - 1.0), axis=1) > ROTATION_TOL) | (det < 0)
-    if off.any():
-        row = int(np.flatnonzero(off)[0])
-        what = "a reflection (determinant < 0)" if det[row] < 0 else (
-            f"singular values {np.round(S[row], 6).tolist()}, expected 1")
-        raise ValueError(f"{source}, {where(row)}: the 3x3 part is not a rotation matrix "
-                         f"({what}; {int(off.sum())} row(s) in all)")
-    quaternions = quat.from_matrix(U @ Vt)
+    rotations = nearest_rotations(R, source, where)
+    quaternions = quat.from_matrix(rotations)
     time, origin = None, 0.0
     if text.path is not None and (tpath := times_path(text.path)) is not None:
         time, origin = _load_times(tpath, len(positions))
