@@ -327,6 +327,7 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
             # keep the old one if it is the target's best so far
             first[stuck] = False
             stuck = stuck[~solved[owner[stuck]]]
+            stuck = stuck[np.argsort(-cost[stuck], kind="stable")]  # the best is written last
             fresh = X[stuck].copy()
             fresh[:, cols] = lo + (hi - lo) * rng.random((stuck.size, n_cols))
             pf, qf, Jf = _pose_and_jacobian(plan, fresh)

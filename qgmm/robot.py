@@ -165,7 +165,9 @@ class Robot:
 
         Parameters
         ----------
-        path : the ``.urdf`` file or a ``.zip`` archive.
+        path : the ``.urdf`` file or a ``.zip`` archive, or the bytes of
+            either (an upload; meshes of URDF bytes are looked up only under
+            ``mesh_dir``).
         load_meshes : load the visual mesh files (for rendering). Mesh files
             that cannot be found or read give a warning and are listed in
             ``missing_meshes`` / ``unreadable_meshes``; kinematics never need
@@ -178,7 +180,16 @@ class Robot:
         missing or malformed description, ``OSError`` if it cannot be read.
         """
         if isinstance(path, (bytes, bytearray)):
-            return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+            if bytes(path[:4]) == b"PK\x03\x04":
+                return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+            # URDF text: meshes are looked up only under mesh_dir (if given)
+            if mesh_dir is None:
+                return cls._build(bytes(path), "<urdf>", lambda fname: "", load_meshes)
+            import yourdfpy
+
+            return cls._build(bytes(path), "<urdf>",
+                              partial(yourdfpy.filename_handler_magic, dir=str(mesh_dir)),
+                              load_meshes)
         if not isinstance(path, (str, os.PathLike)):
             raise ValueError(f"path must be a file name (str or os.PathLike), got "
                              f"{type(path).__name__}")

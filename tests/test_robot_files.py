@@ -197,3 +197,19 @@ def test_skeleton_joints_and_segments():
     assert robot.skeleton()[0].shape == points.shape
     with pytest.raises(ValueError, match="skeleton takes one joint vector"):
         robot.skeleton(np.zeros((2, 7)))
+
+
+def test_from_urdf_accepts_the_bytes_of_a_urdf_or_of_a_zip(tmp_path):
+    data = make_zip(description())
+    assert Robot.from_urdf(data).missing_meshes == []
+    text = ARM.format(tip="tip.stl").encode()
+    with pytest.warns(UserWarning, match="3 of 3 mesh files not found"):
+        robot = Robot.from_urdf(text)
+    assert robot.joint_names == ["shoulder", "elbow"] and robot.source == "<urdf>"
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "urdf").mkdir()
+    (tmp_path / "meshes" / "upper.stl").write_bytes(stl(trimesh.creation.box()))
+    with pytest.warns(UserWarning, match="2 of 3 mesh files not found"):
+        robot = Robot.from_urdf(text, mesh_dir=tmp_path / "urdf")
+    assert robot.missing_meshes == ["package://zipped_description/meshes/base.stl",
+                                    "package://zipped_description/meshes/tip.stl"]
