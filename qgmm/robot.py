@@ -321,15 +321,31 @@ class Robot:
         return path[::-1]
 
     def _default_link(self) -> str:
+        # (revolute joints, -prismatic joints, joints) from the root, memoised along the tree
+        # so that long chains stay linear in their length
+        counts: dict[str, tuple[int, int, int] | None] = {self.root_link: (0, 0, 0)}
+        for link in self.link_names:
+            climb = []
+            while link not in counts:
+                climb.append(link)
+                joint = self._parent.get(link)
+                if joint is None:  # another root: not connected
+                    counts[link] = None
+                    climb.pop()
+                    break
+                link = joint.parent
+            below = counts[link]
+            for child in reversed(climb):
+                if below is not None:
+                    kind = self._parent[child].type
+                    below = (below[0] + (kind in ("revolute", "continuous")),
+                             below[1] - (kind == "prismatic"), below[2] + 1)
+                counts[child] = below
         best, best_key = self.root_link, (-1, 0, -1, False)
         for link in self.link_names:
-            try:
-                path = self._path(link)
-            except ValueError:
+            if counts[link] is None:
                 continue
-            hint = any(h in link.lower() for h in _TIP_HINTS)
-            key = (sum(j.type in ("revolute", "continuous") for j in path),
-                   -sum(j.type == "prismatic" for j in path), len(path), hint)
+            key = (*counts[link], any(h in link.lower() for h in _TIP_HINTS))
             if key > best_key:
                 best, best_key = link, key
         return best

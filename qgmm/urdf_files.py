@@ -6,8 +6,8 @@ exception, and names what is wrong with which joint or link, and where (file,
 line): unknown joint types, missing names, parents or children, duplicate
 names, unknown links, a link with two parents, joint cycles, and numbers that
 are not finite or not within ``±1e16`` (origins, axes, limits, mimic
-multipliers and offsets, geometry sizes, colours, inertias). Only then is
-the document handed to yourdfpy.
+multipliers and offsets, geometry sizes, colours, inertias), and more than
+2000 joints. Only then is the document handed to yourdfpy.
 
 :func:`extract_archive` unpacks a ``.zip`` of a robot description (URDF plus
 mesh folders) into a temporary directory with path-traversal, symlink and
@@ -33,6 +33,8 @@ __all__ = ["read_urdf", "check_tree", "extract_archive", "archive_mesh_handler"]
 #: Largest magnitude accepted for any number in a URDF (keeps FK finite).
 MAX_ABS = 1e16
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+#: At most this many joints (yourdfpy takes seconds beyond, quadratically).
+MAX_JOINTS = 2000
 #: Archive limits: members, total uncompressed bytes.
 MAX_MEMBERS = 20_000
 MAX_BYTES = 2 * 1024**3
@@ -133,6 +135,9 @@ def check_tree(root, source: str) -> None:
         links[name] = link.sourceline
     if not links:
         raise ValueError(f"{source}: the URDF has no links")
+    n_joints = len(root.findall("joint"))
+    if n_joints > MAX_JOINTS:  # yourdfpy's set-up is quadratic in the number of joints
+        raise ValueError(f"{source}: {n_joints} joints; at most {MAX_JOINTS} are supported")
     joints: dict[str, int] = {}
     parent_of: dict[str, tuple[str, str]] = {}  # child link -> (joint, parent link)
     for joint in root.findall("joint"):

@@ -252,3 +252,13 @@ def test_valid_rngs_still_work(panda):
     assert np.array_equal(panda.random_configurations(3, rng=np.int64(4)),
                           panda.random_configurations(3, rng=4))
     assert panda.random_configurations(0).shape == (0, 7)
+
+
+def test_a_chain_of_thousands_of_joints_is_refused_quickly(tmp_path):
+    """yourdfpy's set-up is quadratic in the joints (20 s for 5000): refused before it."""
+    n = 5000
+    links = "".join(f'<link name="l{i}"/>' for i in range(n + 1))
+    joints = "".join(f'<joint name="j{i}" type="fixed"><parent link="l{i}"/>'
+                     f'<child link="l{i + 1}"/></joint>' for i in range(n))
+    with time_limit(30), pytest.raises(ValueError, match="5000 joints; at most 2000"):
+        load(tmp_path, f'<robot name="long">{links}{joints}</robot>')
