@@ -778,6 +778,10 @@ def _check_targets(positions, quaternions) -> tuple[Array, Array, bool]:
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"{name}: row {row}, column {col} is {arr[row, col]}")
+    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else []
+    if len(huge):
+        raise ValueError(f"positions: row {huge[0]} is {P[huge[0]].tolist()}; expected values "
+                         f"within ±{MAX_ABS:g}")
     # scale by the largest component first, so that huge values do not overflow the norm
     scale = np.abs(Qt).max(axis=1, keepdims=True)
     zero = np.flatnonzero(scale[:, 0] == 0.0)

@@ -90,6 +90,12 @@ def test_targets_out_of_reach_fail(panda, ur5):
         assert np.allclose(res.position_error, np.linalg.norm(p_fk - far, axis=1), atol=1e-12)
 
 
+def test_huge_but_valid_inputs_give_finite_results(panda):
+    res = panda.ik([[1e15, 0, 0]], [[1e300, 1e300, 0, 0]], q0=np.full(7, 1e300))
+    assert not res.success[0] and np.isfinite(res.position_error).all()
+    assert np.isfinite(res.q).all() and np.isfinite(res.angle_error).all()
+
+
 def test_mixed_reachable_and_unreachable_targets(panda):
     p, q = panda.fk(panda.random_configurations(6, rng=9))
     p[[1, 4]] += [3.0, 0.0, 0.0]
@@ -160,6 +166,7 @@ def test_empty_targets(panda):
     ({"positions": [[0, 0, np.nan], [0, 0, 0]]}, "positions: row 0, column 2 is nan"),
     ({"quaternions": [[1, 0, 0, 0], [0, 0, 0, 0]]}, "row 1 is the zero quaternion"),
     ({"quaternions": [[1, 0, 0, np.inf], [1, 0, 0, 0]]}, "quaternions: row 0, column 3"),
+    ({"positions": [[0, 0, 1e300], [0, 0, 0]]}, r"positions: row 0 is .*expected values within"),
     ({"positions": "abc"}, "positions: expected target positions"),
     ({"positions": None}, "positions: expected target positions"),
     ({"n_starts": 0}, "n_starts must be a positive integer"),
