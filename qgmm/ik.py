@@ -22,9 +22,9 @@ problem, projects onto the joint limits (continuous joints wrap into
 rejects it (``lambda`` grows). Joints at a limit whose descent direction
 points out of the box are frozen for that step. When ``lambda`` exceeds
 ``1e8`` (a local minimum, or a target out of reach), or when ten iterations
-did not halve the cost, the start begins again from a random configuration.
-A start stops when it is within the tolerances or after ``max_iter``
-iterations in all; a target stops as soon as one of its
+did not halve the cost, the start begins again from a random configuration,
+up to ``2 S`` restarts per target (``S`` starts). A start stops when it is
+within the tolerances or after ``max_iter`` iterations in all; a target stops as soon as one of its
 starts succeeds. Targets farther from the chain's first joint than the sum
 of its link lengths (and prismatic travel) are reported as failures without
 iterating.
@@ -224,7 +224,7 @@ def _residual(p: Array, q: Array, target_p: Array, target_q: Array, length: floa
 def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array,
           target_q: Array, starts: Array, *, position_tol: float, angle_tol: float,
           max_iter: int, length: float, rng: np.random.Generator | None = None,
-          keep_first: bool = False) -> IKResult:
+          keep_first: bool = False, max_restarts: int | None = None) -> IKResult:
     """Solve ``M`` targets from ``S`` starts each.
 
     Parameters
@@ -239,11 +239,14 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
     length : metres per radian weighting the orientation residual.
     rng : when given, a start that stalls in a local minimum restarts from a
         uniform random configuration (within the same ``max_iter`` budget).
+    max_restarts : restarts per target before it gives up (default ``2 S``).
     keep_first : the first start of each target is the caller's ``q0``: it
         runs on (until it succeeds, stalls or runs out) after another start
         has succeeded, and its solution is preferred.
     """
     M, S, n = starts.shape
+    if max_restarts is None:
+        max_restarts = 2 * S
     plan = _Plan(chain)
     cols = plan.cols
     n_cols = len(cols)
@@ -277,6 +280,7 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
         first[::S] = ~done[::S]
     checkpoint = cost.copy()
     since = np.zeros(M * S, dtype=np.int64)
+    restarts = np.zeros(M, dtype=np.int64)
     best_cost = np.full(M, np.inf)      # configurations given up by restarts
     best_q = np.zeros((M, n))
     best_err = np.zeros((M, 2))
@@ -327,6 +331,10 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
             # keep the old one if it is the target's best so far
             first[stuck] = False
             stuck = stuck[~solved[owner[stuck]]]
+            np.add.at(restarts, owner[stuck], 1)
+            spent = restarts[owner[stuck]] > max_restarts  # this target has tried enough
+            stalled[stuck[spent]] = True
+            stuck = stuck[~spent]
             stuck = stuck[np.argsort(-cost[stuck], kind="stable")]  # the best is written last
             fresh = X[stuck].copy()
             fresh[:, cols] = lo + (hi - lo) * rng.random((stuck.size, n_cols))

@@ -620,7 +620,8 @@ class Robot:
         to the target in position and orientation (a seed bank of 4096 random
         configurations per link, built once and cached), then uniform random
         configurations. A start stuck in a local minimum begins again from a
-        random configuration within its ``max_iter`` budget. A target stops at
+        random configuration within its ``max_iter`` budget (at most
+        ``2 n_starts`` restarts per target). A target stops at
         its first start within the tolerances; the ``q0`` start is given the
         chance to finish too, and its solution is preferred (the solution
         nearest ``q0`` for a redundant arm: continuity while dragging).
