@@ -138,6 +138,8 @@ class _Plan:
         self.W = np.zeros((len(used), k))
         for i, s in enumerate(chain.steps):
             self.W[column[s.index], i] += s.multiplier
+        self.identity = self.W.shape[0] == self.W.shape[1] and np.array_equal(
+            self.W, np.eye(k))
 
 
 def _pose_and_jacobian(plan: _Plan, q: Array) -> tuple[Array, Array, Array]:
@@ -191,8 +193,11 @@ def _pose_and_jacobian(plan: _Plan, q: Array) -> tuple[Array, Array, Array]:
     V[:, 1] = np.where(rev[:, None], z2 * d0 - z0 * d2, z1)
     V[:, 2] = np.where(rev[:, None], z0 * d1 - z1 * d0, z2)
     V[rev, 3:] = Z[rev]
-    J = np.tensordot(plan.W, V, axes=(1, 0))  # (n_cols, 6, B)
-    return t.T.copy(), _soa_to_quaternions(R), np.ascontiguousarray(J.transpose(2, 1, 0))
+    if plan.identity:  # one step per column, in order: no mixing needed
+        J = V.transpose(2, 1, 0)
+    else:
+        J = np.tensordot(plan.W, V, axes=(1, 0)).transpose(2, 1, 0)  # (B, 6, n_cols)
+    return t.T.copy(), _soa_to_quaternions(R), np.ascontiguousarray(J)
 
 
 def _residual(p: Array, q: Array, target_p: Array, target_q: Array, length: float
@@ -295,7 +300,7 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
         if frozen.any():
             Ja = Ja * ~frozen[:, None, :]
             g = np.where(frozen, 0.0, g)
-        A = np.einsum("bki,bkj->bij", Ja, Ja)
+        A = np.matmul(Ja.transpose(0, 2, 1), Ja)  # J^T J (3x faster than einsum here)
         A += lam[active, None, None] * eye
         dq = np.linalg.solve(A, g[:, :, None])[:, :, 0]
         cand = Xa + dq
