@@ -336,3 +336,22 @@ def test_fk_benchmark_script_runs_quick(tmp_path):
     assert len(rows) == 1
     speedup = float(rows[0].split("|")[7].strip().rstrip("x").replace(",", ""))
     assert speedup > 100, rows[0]
+
+
+def test_single_vector_fast_path_equals_the_batched_path(synthetic):
+    """The numpy backend's scalar path for one joint vector, on every link and joint kind."""
+    import qgmm
+
+    ur5 = Robot.from_urdf(erd("ur_description/urdf/ur5_robot.urdf"), load_meshes=False)
+    for robot in (synthetic, Robot.from_urdf(default_robot(), load_meshes=False), ur5):
+        rng = np.random.default_rng(2)
+        lo, hi = robot.joint_limits[:, 0] - 0.5, robot.joint_limits[:, 1] + 0.5
+        qs = lo + (hi - lo) * rng.random((20, robot.n_joints))
+        qs[0] = 0.0
+        with qgmm.set_backend("numpy"):
+            for link in (n for n in robot.link_names if robot._connected(n)):
+                P, R = robot.fk(qs, link)
+                for i in range(len(qs)):
+                    p, r = robot.fk(qs[i], link)
+                    assert p.shape == (3,) and r.shape == (4,) and r[0] >= 0
+                    assert np.abs(p - P[i]).max() < 1e-15 and np.abs(r - R[i]).max() < 1e-15
