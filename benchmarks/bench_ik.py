@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from common import base_parser, emit, environment_report, fmt_time, markdown_table, median_time
 
+import qgmm
 from qgmm import quaternion as Q
 from qgmm.assets import default_robot
 from qgmm.robot import Robot, _evaluate, _soa_to_quaternions
@@ -136,6 +137,11 @@ def bench_single_fk(name: str, robot: Robot, repeats: int) -> list[str]:
         for x in q:
             robot.fk(x)
 
+    def fast_numpy():
+        with qgmm.set_backend("numpy"):
+            for x in q:
+                robot.fk(x)
+
     def batched_one():
         for x in q:
             R, t = _evaluate(chain, x[None])
@@ -147,11 +153,13 @@ def bench_single_fk(name: str, robot: Robot, repeats: int) -> list[str]:
             robot.urdf.get_transform(link)
 
     t_fast = median_time(fast, repeats).median / len(q)
+    t_numpy = median_time(fast_numpy, repeats).median / len(q)
     t_batch = median_time(batched_one, repeats).median / len(q)
     timing = median_time(yourdfpy_one, repeats)
     t_y = timing.median / len(q)
-    return [name, fmt_time(t_fast), fmt_time(t_batch), fmt_time(t_y), f"{t_batch / t_fast:.1f}x",
-            f"{t_y / t_fast:.0f}x", f"{timing.load:.2f}"]
+    return [name, f"{fmt_time(t_fast)} ({qgmm.get_backend()})", fmt_time(t_numpy),
+            fmt_time(t_batch), fmt_time(t_y), f"{t_batch / t_numpy:.1f}x",
+            f"{t_y / t_numpy:.0f}x", f"{t_y / t_fast:.0f}x", f"{timing.load:.2f}"]
 
 
 def main() -> None:
@@ -166,13 +174,21 @@ def main() -> None:
         rows += bench_robot(name, robot, repeats, args.quick)
         fk_rows.append(bench_single_fk(name, robot, repeats))
     text = environment_report("Inverse kinematics (Robot.ik)")
+    text += ("\nThe machine's 2 cores are shared with other jobs (see the load column): compare "
+             "the ratios within a row, measured in the same process on the same targets. scipy "
+             "solves from one start (the nearest seed) without restarts, hence its lower "
+             "success rate at tight tolerances; its time per target is over the first 8 or 100 "
+             "targets. 'mean iterations' is that of the returned start. Robot.ik's solver is "
+             "numpy in every backend; Robot.fk of one vector uses the numba kernel when that "
+             "backend is active, else the numpy scalar path.\n")
     text += "\n" + markdown_table(
         ["robot", "targets", "tolerance", "time per call", "per target", "success",
          "mean iterations", "scipy least_squares per target (success)", "speed-up",
          "load (1 min)"], rows)
     text += "\nForward kinematics of one joint vector (per call):\n\n" + markdown_table(
-        ["robot", "Robot.fk(q) fast path", "batched path, N = 1", "yourdfpy", "vs batched",
-         "vs yourdfpy", "load (1 min)"], fk_rows)
+        ["robot", "Robot.fk(q) (backend)", "numpy scalar path", "numpy batched path, N = 1",
+         "yourdfpy", "scalar vs batched", "scalar vs yourdfpy", "Robot.fk vs yourdfpy",
+         "load (1 min)"], fk_rows)
     emit(text, args.out)
 
 
