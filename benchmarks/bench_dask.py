@@ -98,7 +98,10 @@ class Stamps:
 
 def fit(X, K: int, iters: int, means, **kwargs) -> tuple[QGMM, Stamps, float]:
     stamps = Stamps()
-    model = QGMM(SPACE, K, max_iter=iters, tol=0.0, means_init=means, **kwargs)
+    # the seed matters even with means_init: it draws the subsample that sets the start's
+    # covariances when N > INIT_MAX_SAMPLES
+    model = QGMM(SPACE, K, max_iter=iters, tol=0.0, means_init=means, random_state=0,
+                 **kwargs)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
@@ -147,14 +150,15 @@ def part_memory_vs_cluster(args) -> str:
     rows.append(["in memory (numpy, 1 process)", f"{mem_t.per_iteration():.3f}", "1.00",
                  f"{mem_total:.1f}", "-", f"{peak_rss_bytes() / 2**30:.2f} (this process)"])
 
-    with dask.config.set(scheduler="threads", num_workers=args.workers):
-        thr, thr_t, thr_total = fit(dask_poses(n, block).persist(), K, iters, means)
-    loads.append(load1())
-    rows.append([f"dask threaded scheduler, {args.workers} threads",
-                 f"{thr_t.per_iteration():.3f}",
-                 f"{thr_t.per_iteration() / mem_t.per_iteration():.2f}", f"{thr_total:.1f}",
-                 f"{np.abs(thr.means_ - mem.means_).max():.1e}", "-"])
-    del thr
+    if not args.no_threads:
+        with dask.config.set(scheduler="threads", num_workers=args.workers):
+            thr, thr_t, thr_total = fit(dask_poses(n, block).persist(), K, iters, means)
+        loads.append(load1())
+        rows.append([f"dask threaded scheduler, {args.workers} threads",
+                     f"{thr_t.per_iteration():.3f}",
+                     f"{thr_t.per_iteration() / mem_t.per_iteration():.2f}", f"{thr_total:.1f}",
+                     f"{np.abs(thr.means_ - mem.means_).max():.1e}", "-"])
+        del thr
 
     lc, client = cluster(args.workers)
     with lc, client:
@@ -305,6 +309,8 @@ def main() -> None:
     parser.add_argument("--tmp", default=None, help="where part 2 writes its store")
     parser.add_argument("--keep-store", action="store_true")
     parser.add_argument("--no-malloc", action="store_true", help="skip the malloc comparison")
+    parser.add_argument("--no-threads", action="store_true",
+                        help="part 1 without the threaded-scheduler run")
     args = parser.parse_args()
     if args.quick:
         args.n, args.k, args.block, args.iters = 40_000, 4, 10_000, 3
