@@ -159,12 +159,15 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
     weights = _array(doc["weights"], (K,), "weights", fail)
     means = _array(doc["means"], (K, space.ambient_dim), "means", fail)
     covs = _array(doc["covariances"], cov_shape, "covariances", fail)
-    if np.any(weights <= 0) or abs(weights.sum() - 1.0) > 1e-9:
+    with np.errstate(over="ignore"):
+        total = weights.sum()
+    if np.any(weights <= 0) or not abs(total - 1.0) <= 1e-9:
         raise fail("damaged model file: weights must be positive and sum to 1")
     _check_covariances(covs, ctype, fail)
     for name in space.quaternion_names:
-        norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
-        if np.any(np.abs(norms - 1.0) > 1e-9):
+        with np.errstate(over="ignore"):
+            norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
+        if not np.all(np.abs(norms - 1.0) <= 1e-9):
             raise fail(f"damaged model file: mean of {name!r} is not a unit quaternion")
     try:
         model = QGMM.from_parameters(space, weights, means, covs, ctype, **kwargs)
@@ -186,9 +189,10 @@ def _check_covariances(covs: np.ndarray, ctype: str, fail) -> None:
             raise fail(f"damaged model file: covariance of component {bad[0]} has a "
                        "non-positive variance")
         return
-    asym = np.abs(covs - np.swapaxes(covs, 1, 2))
-    scale = np.sqrt(np.abs(np.diagonal(covs, axis1=1, axis2=2)))
-    bound = 1e-9 * scale[:, :, None] * scale[:, None, :]
+    with np.errstate(over="ignore"):
+        asym = np.abs(covs - np.swapaxes(covs, 1, 2))
+        scale = np.sqrt(np.abs(np.diagonal(covs, axis1=1, axis2=2)))
+        bound = 1e-9 * scale[:, :, None] * scale[:, None, :]
     bad = np.flatnonzero(np.any(asym > bound, axis=(1, 2)))
     if bad.size:
         raise fail(f"damaged model file: covariance of component {bad[0]} is not symmetric")
