@@ -257,7 +257,8 @@ def malloc_child(rows: int, K: int, repeats: int) -> None:
     estep = qd._estep_at(model, (model.weights_, model.means_, model.covariances_))
     summer = QGMM(SPACE, K, reg_covar=0.0)
     base = {"space": SPACE, "K": K, "resp": qd._Resp(estep, K), "chunk_size": 2048,
-            "summer": summer, "mmap_threshold": None, "means": model.means_}
+            "summer": summer, "mmap_threshold": None, "means": model.means_,
+            "backend": "numpy"}  # the numpy kernel is the one malloc slows
     for _ in range(repeats):
         times = []
         for threshold in (128 * 1024, qd.WORKER_MMAP_THRESHOLD):

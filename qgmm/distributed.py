@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from . import gaussian
+from . import gaussian, kernels
 from .mixture import (
     INIT_MAX_SAMPLES,
     MAX_ABS_VALUE,
@@ -271,6 +271,20 @@ _MALLOC_DONE = False
 
 
 # ------------------------------------------------------- per-block passes
+def _fused(task: dict):
+    """The numba kernel module when the client fits with the numba backend, else None."""
+    if task["backend"] != "numba":
+        return None
+    try:
+        from .kernels import _numba_kernels
+    except ImportError as exc:
+        raise ImportError(
+            "the client fits with qgmm's numba backend but this worker cannot import numba: "
+            "install 'qgmm[fast]' on the workers too, or call qgmm.kernels.set_backend('numpy') "
+            f"before fitting ({exc})") from None
+    return _numba_kernels
+
+
 class _Resp:
     """Where a pass gets its responsibilities: an E-step, hard labels or one component."""
 
@@ -329,17 +343,23 @@ def _first_block(block, wblock, lblock, task: dict, index: int, start: int):
     resp: _Resp = task["resp"]
     out = _FirstStats(space, K)
     worst = _WorstSamples(K)
-    kept = np.empty((K, n)) if task["keep"] else None
+    fused = _fused(task) if resp.estep is not None else None
     log_norm = None
-    for sl in _chunks(n, task["chunk_size"]):
-        XT = np.ascontiguousarray(X[sl].T)
-        r, log_norm = resp(XT, None if labels is None else labels[sl])
-        if kept is not None:
-            kept[:, sl] = r
-        if log_norm is not None:
-            out.ll += float(w[sl] @ log_norm)
-            worst.add(log_norm, sl.start)
-        out.moments.add_first(XT, r * w[sl])
+    if fused is not None:  # the compiled pass 1 of QGMM._em_step, on this block
+        out.ll, kept, log_norm = fused.em_first_pass(space, resp.estep, X, w, out.moments,
+                                                     task["keep"])
+        worst.add(log_norm, 0)
+    else:
+        kept = np.empty((K, n)) if task["keep"] else None
+        for sl in _chunks(n, task["chunk_size"]):
+            XT = np.ascontiguousarray(X[sl].T)
+            r, log_norm = resp(XT, None if labels is None else labels[sl])
+            if kept is not None:
+                kept[:, sl] = r
+            if log_norm is not None:
+                out.ll += float(w[sl] @ log_norm)
+                worst.add(log_norm, sl.start)
+            out.moments.add_first(XT, r * w[sl])
     out.weight = float(w.sum())
     out.n = n
     if log_norm is not None and n:
@@ -355,12 +375,16 @@ def _second_block(block, wblock, lblock, first, task: dict, index: int, start: i
     X = _check_block(task["space"], block, index, start)
     w = _check_weights(wblock, index, start, X.shape[0])
     kept = None if first is None else first[1]
+    source: _Resp = task["resp"]
+    fused = _fused(task) if source.estep is not None else None
+    if fused is not None:  # the compiled pass 2 of QGMM._em_step, on this block
+        return fused.em_second_moments(task["space"], X, w, task["means"],
+                                       task["summer"].covariance_type, kept, source.estep)
     if kept is not None:
         def resp(sl):
             return kept[:, sl]
     else:
         labels = None if lblock is None else np.asarray(lblock)
-        source: _Resp = task["resp"]
 
         def resp(sl):
             return source(np.ascontiguousarray(X[sl].T),
@@ -394,6 +418,9 @@ def _score_block(block, wblock, task: dict, index: int, start: int) -> float:
     _relax_worker_malloc(task["mmap_threshold"])
     X = _check_block(task["space"], block, index, start)
     w = _check_weights(wblock, index, start, X.shape[0])
+    fused = _fused(task)
+    if fused is not None:
+        return float(w @ fused.log_likelihood(task["space"], task["estep"], X))
     total = 0.0
     for sl in _chunks(X.shape[0], task["chunk_size"]):
         total += float(w[sl] @ task["estep"](np.ascontiguousarray(X[sl].T))[1])
@@ -597,7 +624,8 @@ class _Runner:
     def _task(self, resp: _Resp, keep: bool = False, **extra) -> object:
         task = {"space": self.space, "K": resp.K, "resp": resp, "keep": keep,
                 "chunk_size": int(self.model.chunk_size), "summer": self.summer,
-                "mmap_threshold": WORKER_MMAP_THRESHOLD, **extra}
+                "mmap_threshold": WORKER_MMAP_THRESHOLD, "backend": kernels.get_backend(),
+                **extra}
         return self.dask.delayed(task, pure=False, traverse=False)
 
     def first_pass(self, resp: _Resp, keep: bool):
@@ -654,7 +682,8 @@ class _Runner:
         delayed = self.dask.delayed
         task = self.dask.delayed({"space": self.space, "estep": estep,
                                   "chunk_size": int(m.chunk_size),
-                                  "mmap_threshold": WORKER_MMAP_THRESHOLD}, pure=False,
+                                  "mmap_threshold": WORKER_MMAP_THRESHOLD,
+                                  "backend": kernels.get_backend()}, pure=False,
                                  traverse=False)
         parts = [delayed(_score_block, pure=False)(x, w, task, i, s)
                  for x, w, _, i, s in self.blocks]

@@ -1,6 +1,7 @@
 """QGMM.fit on Dask arrays (qgmm.distributed) against the in-memory fit of the same samples."""
 
 import builtins
+import os
 import subprocess
 import sys
 import warnings
@@ -8,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from qgmm import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress, Space
+from qgmm import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress, Space, kernels
 from qgmm import distributed as qd
 
 da = pytest.importorskip("dask.array")
@@ -40,17 +41,24 @@ def assert_same_fit(a, b, tol=TOL):
     assert (a.n_iter_, a.converged_) == (b.n_iter_, b.converged_)
 
 
+BACKENDS = ["numpy"] + (["numba"] if kernels.available() else [])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("covariance_type", ["full", "diag"])
 @pytest.mark.parametrize("keep", [True, False])
-def test_equals_in_memory_fit_with_weights(poses, covariance_type, keep, monkeypatch):
+def test_equals_in_memory_fit_with_weights(poses, covariance_type, keep, backend, monkeypatch):
     if not keep:  # pass 2 recomputes the responsibilities block by block
         monkeypatch.setattr(qd, "RESPONSIBILITY_BYTES", 0)
+        monkeypatch.setattr("qgmm.mixture.RESPONSIBILITY_BYTES", 0)
     w = np.random.default_rng(2).uniform(0.2, 3.0, len(poses))
     kw = dict(covariance_type=covariance_type, max_iter=6, tol=0, random_state=5,
               chunk_size=500)
-    a = fit_quietly(QGMM(SPACE, 3, **kw), poses, sample_weight=w)
+    with kernels.set_backend("numpy"):  # the reference: the numpy path in memory
+        a = fit_quietly(QGMM(SPACE, 3, **kw), poses, sample_weight=w)
     X = da.from_array(poses, chunks=(700, 4))  # uneven blocks, split columns
-    b = fit_quietly(QGMM(SPACE, 3, **kw), X, sample_weight=da.from_array(w, chunks=900))
+    with kernels.set_backend(backend):
+        b = fit_quietly(QGMM(SPACE, 3, **kw), X, sample_weight=da.from_array(w, chunks=900))
     assert b.n_iter_ == 6
     assert_same_fit(a, b)
 
@@ -249,5 +257,5 @@ def test_import_and_in_memory_fit_do_not_import_dask():
             ".normal(size=(50, 2))); print(any(m.split('.')[0] in ('dask', 'distributed') "
             "for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
+                         check=True, env={**os.environ, "QGMM_BACKEND": "numpy"})
     assert out.stdout.strip() == "False"
