@@ -19,11 +19,14 @@ process on the threaded scheduler) for pass 2 when ``K N`` of them fit
 :data:`qgmm.mixture.RESPONSIBILITY_BYTES`, the in-memory rule; beyond it pass 2
 recomputes them block by block, so memory stays bounded for any N.
 
-Only the sufficient statistics travel: ``K (D² + 11 · quaternions + a)``
-numbers per block. Dask's default scheduler runs the tasks: a
-``dask.distributed.Client`` when one is active (on its cluster), otherwise the
-threaded scheduler. From the same starting point, the fit equals the in-memory
-fit of the same samples to rounding (the sums are only added in another order).
+Each block is summed by the same code as an in-memory fit: the numba kernels of
+:mod:`qgmm.kernels` when the client's backend is numba, else the numpy chunk
+loop. Only the sufficient statistics travel: ``K (1 + a + 10 n_q + D²)``
+numbers per block and pass (``n_q`` quaternion variables). Dask's default
+scheduler runs the tasks: a ``dask.distributed.Client`` when one is active (on
+its cluster), otherwise the threaded scheduler. From the same starting point,
+the fit equals the in-memory fit of the same samples to rounding (the sums are
+only added in another order).
 
 Initialisation needs no pass over the whole data in memory: it runs the
 in-memory initialiser on a random subsample of ``INIT_MAX_SAMPLES`` rows
