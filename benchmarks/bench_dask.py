@@ -136,6 +136,31 @@ def cluster(workers: int):
     return lc, Client(lc)
 
 
+def tiny_overhead(n: int, K: int, block: int, iters: int) -> Stamps:
+    """Seconds per iteration on the active client for blocks 1000x smaller (same tasks)."""
+    from distributed import wait
+
+    from qgmm import kernels
+
+    tiny = dask_poses(max(K, n // 1000), max(K, block // 1000)).persist()
+    wait(tiny)
+    with kernels.set_backend("numpy"):
+        fit(tiny, K, 2, tiny[:K].compute())  # warm-up
+        _, stamps, _ = fit(tiny, K, max(iters, 5), tiny[:K].compute())
+    return stamps
+
+
+def overhead_only(args) -> str:
+    lc, client = cluster(args.workers)
+    with lc, client:
+        stamps = tiny_overhead(args.n, args.k, args.block, args.iters)
+    n_blocks = len(block_sizes(args.n, args.block))
+    return (f"Scheduler overhead alone (LocalCluster, {args.workers} workers, {n_blocks} blocks "
+            f"of {max(args.k, args.block // 1000)} rows, K = {args.k}, numpy backend): "
+            f"{stamps.per_iteration():.3f} s per iteration (median of "
+            f"{len(stamps.times) - 1} intervals); 1-minute load average {load1():.2f}.\n")
+
+
 def part_memory_vs_cluster(args) -> str:
     import dask
     from distributed import get_task_stream, wait
@@ -175,9 +200,7 @@ def part_memory_vs_cluster(args) -> str:
                      for a, b in zip(walls[:-1], walls[1:], strict=True)]
         rss = worker_peak_rss(client)
         del Xd
-        tiny = dask_poses(max(K, n // 1000), max(K, block // 1000)).persist()
-        wait(tiny)
-        _, tiny_t, _ = fit(tiny, K, max(iters, 4), tiny[:K].compute())
+        tiny_t = tiny_overhead(n, K, block, iters)
     rows.append([f"LocalCluster, {args.workers} worker processes x 1 thread",
                  f"{clu_t.per_iteration():.3f}",
                  f"{clu_t.per_iteration() / mem_t.per_iteration():.2f}", f"{clu_total:.1f}",
@@ -190,7 +213,8 @@ def part_memory_vs_cluster(args) -> str:
                             "max |means - in-memory means|", "peak RSS (GiB)"], rows),
             f"Scheduler overhead per iteration (LocalCluster, {n_blocks} blocks, "
             f"{2 * n_blocks + 2} tasks and 3 graph submissions per iteration): "
-            f"(a) {tiny_t.per_iteration():.3f} s with blocks 1000x smaller; "
+            f"(a) {tiny_t.per_iteration():.3f} s with blocks 1000x smaller (numpy backend: "
+            "numba's parallel launches would add their own latency); "
             f"(b) {np.median(overheads):.3f} s = interval minus the busiest worker's task time "
             f"on the real data (median over {len(overheads)} iterations).",
             "", f"1-minute load average during the runs: {max(loads):.2f} (highest seen); "
@@ -310,6 +334,8 @@ def main() -> None:
     parser.add_argument("--tmp", default=None, help="where part 2 writes its store")
     parser.add_argument("--keep-store", action="store_true")
     parser.add_argument("--no-malloc", action="store_true", help="skip the malloc comparison")
+    parser.add_argument("--overhead-only", action="store_true",
+                        help="part 1: only the scheduler overhead on tiny blocks")
     parser.add_argument("--no-threads", action="store_true",
                         help="part 1 without the threaded-scheduler run")
     args = parser.parse_args()
@@ -319,7 +345,9 @@ def main() -> None:
     out = [environment_report("EM on Dask")]
     if not args.no_malloc:
         out.append(part_malloc(args))
-    if args.n:
+    if args.overhead_only:
+        out.append(overhead_only(args))
+    elif args.n:
         out.append(part_memory_vs_cluster(args))
     if args.store_n:
         out.append(part_store(args))
