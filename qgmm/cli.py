@@ -24,12 +24,13 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 __all__ = ["main"]
 
-_POSE_VARIABLES = {"time": 1, "position": 3, "orientation": "quaternion"}
+_POSE_VARIABLES: dict[str, int | str] = {"time": 1, "position": 3, "orientation": "quaternion"}
 
 
 class UsageError(Exception):
@@ -188,7 +189,7 @@ def _cmd_fit(args) -> int:
                  reg_covar=args.reg_covar, tol=args.tol, max_iter=args.max_iter,
                  n_init=args.n_init, init_params=args.init, random_state=args.seed)
 
-    state = {"stop": False, "last": time.perf_counter(), "previous": None}
+    state: dict[str, Any] = {"stop": False, "last": time.perf_counter(), "previous": None}
 
     def on_sigint(signum, frame):
         if state["stop"]:

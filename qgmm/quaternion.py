@@ -290,8 +290,8 @@ def random(
     A normalised 4-D standard normal is uniform on the 3-sphere.
     """
     rng = np.random.default_rng(rng)
-    size = (size,) if np.isscalar(size) else tuple(size)
-    g = rng.standard_normal((*size, 4))
+    shape = (int(size),) if isinstance(size, (int, np.integer)) else tuple(size)
+    g = rng.standard_normal((*shape, 4))
     return canonical(g / np.linalg.norm(g, axis=-1, keepdims=True))
 
 

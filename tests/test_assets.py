@@ -23,8 +23,8 @@ from qgmm.robot import Robot
 
 if sys.version_info >= (3, 11):
     import tomllib
-else:  # pragma: no cover
-    tomllib = None
+else:  # pragma: no cover  (Python 3.10: the test extra installs tomli, the same parser)
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -80,7 +80,6 @@ def test_unrelated_assets_folders_are_ignored(tmp_path, monkeypatch):
 
 def test_every_asset_is_packaged_and_documented():
     """pyproject's data-files globs cover every asset, and the README names each one."""
-    assert tomllib is not None
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
     data_files = config["tool"]["setuptools"]["data-files"]
     packaged = set()

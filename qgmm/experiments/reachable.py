@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +62,7 @@ NEIGHBOURS = 256  # reference poses looked at within RADIUS (nearest first)
 def settings(quick: bool, samples: int | None = None) -> dict:
     """The protocol's sizes and shared EM settings (one restart: the data are large)."""
     fit = dict(FIT_SETTINGS, n_init=1)
+    cfg: dict[str, Any]
     if quick:
         cfg = {"samples": 12_000, "reference": 200_000, "components": [6], "queries": 1000,
                "seeds": [0], "fit": fit}
