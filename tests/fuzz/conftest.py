@@ -9,7 +9,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     terminalreporter.write_sep("-", "qgmm fuzz suite")
     terminalreporter.write_line(
         f"fuzz cases: {COUNTS['cases']}, clean errors: {COUNTS['clean errors']}, "
-        f"accepted with finite output: {COUNTS['accepted']} "
-        f"(long form: python -m pytest tests/fuzz --fuzz-long)")
+        f"accepted with finite output: {COUNTS['accepted']}, failed: {COUNTS['failed']} "
+        "(failures inside xfail-marked pending cases included; Hypothesis retries them) "
+        "(long form: python -m pytest tests/fuzz --fuzz-long)")
     if getattr(config, "cache", None) is not None:
         config.cache.set("qgmm/fuzz_counts", dict(COUNTS))

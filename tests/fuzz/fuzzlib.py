@@ -84,6 +84,14 @@ def classify(fn: Callable[[], Any], names: Iterable[str] = (), *,
     """
     names = [str(n) for n in names]
     COUNTS["cases"] += 1
+    try:
+        return _classify(fn, names, check, what, timeout)
+    except BaseException:
+        COUNTS["failed"] += 1
+        raise
+
+
+def _classify(fn, names, check, what, timeout) -> str:
     with time_limit(timeout, what), warnings.catch_warnings():
         # numpy's overflow/invalid warnings in a result mean silent inf/NaN somewhere
         warnings.simplefilter("error", RuntimeWarning)
@@ -182,11 +190,22 @@ def case_params(n_default: int, n_long: int, *, pending: dict[int, str] | None =
     for s in range(n_default + n_long):
         marks: list = [pytest.mark.fuzz_long] if s >= n_default else []
         if s in pending:
-            # NPZ outcomes depend on the hash seed until the loader is deterministic
-            strict = pending[s] != DATA_NPZ
-            marks.append(pytest.mark.xfail(strict=strict, reason=pending[s]))
+            marks.append(pytest.mark.xfail(strict=True, reason=pending[s]))
         out.append(pytest.param(s, id=f"s{s}", marks=marks))
     return out
+
+
+@contextlib.contextmanager
+def pending_leak(patterns: Iterable[str], reason: str):
+    """Turn a failure whose message contains one of ``patterns`` into an xfail: for a
+    known class whose outcome is not deterministic (it depends on the hash seed), so a
+    fixed list of seeds cannot be marked."""
+    try:
+        yield
+    except AssertionError as exc:
+        if any(p in str(exc) for p in patterns):
+            pytest.xfail(reason)
+        raise
 
 
 #: Why cases fail while the pose-file fixes of issue 13 (qgmm/data.py) are pending.

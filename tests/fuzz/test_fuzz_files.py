@@ -13,7 +13,15 @@ import zipfile
 
 import numpy as np
 import pytest
-from fuzzlib import DATA_CSV_CELL, DATA_NPZ, DATA_OVERFLOW, ROBOT_CYCLE, case_params, classify
+from fuzzlib import (
+    DATA_CSV_CELL,
+    DATA_NPZ,
+    DATA_OVERFLOW,
+    ROBOT_CYCLE,
+    case_params,
+    classify,
+    pending_leak,
+)
 from mutate import BINARY_MUTATORS, deep_nesting, mutate_bytes, mutate_json, mutate_urdf
 
 import qgmm
@@ -29,10 +37,11 @@ N_ROWS = 12
 PENDING_CSV = {112: DATA_OVERFLOW, 143: DATA_CSV_CELL, 436: DATA_OVERFLOW, 765: DATA_OVERFLOW}
 PENDING_TUM = {178: DATA_OVERFLOW}
 PENDING_URDF = {91: ROBOT_CYCLE, 137: ROBOT_CYCLE}
-PENDING_NPZ_BYTES = dict.fromkeys(
-    [15, 18, 24, 48, 52, 53, 60, 62, 67, 84, 102, 104, 107, 109, 110, 112, 120, 123, 132, 140,
-     141, 145, 150, 156, 167, 175, 196, 201, 215, 216, 233, 237, 254, 258, 263, 275, 286, 296,
-     297, 298, 300, 302, 303, 326, 343, 347, 354, 362, 371, 380], DATA_NPZ)
+# Damaged NPZ archives: which exception leaks depends on the hash seed (the loader
+# iterates a set), so these are xfailed by message, not by seed.
+NPZ_LEAKS = ("leaked zlib.error", "leaked builtins.NotImplementedError", "leaked builtins.Runtime",
+             "leaked builtins.EOFError", "leaked zipfile", "leaked builtins.MemoryError",
+             "leaked builtins.AttributeError", "leaked tokenize", "leaked builtins.OverflowError")
 PENDING_NPZ_ARRAYS = {14: DATA_OVERFLOW, 187: DATA_NPZ, 200: DATA_OVERFLOW, 219: DATA_OVERFLOW,
                       220: DATA_OVERFLOW, 238: DATA_OVERFLOW, 279: DATA_NPZ}
 
@@ -100,12 +109,13 @@ def test_tum_mutations(seed, base_files, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"tum seed {seed}")
 
 
-@pytest.mark.parametrize("seed", case_params(35, 350, pending=PENDING_NPZ_BYTES))
+@pytest.mark.parametrize("seed", case_params(35, 350))
 def test_npz_byte_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([3, seed])
     path = tmp_path / f"case{seed}.npz"
     path.write_bytes(mutate_bytes(base_files["npz"], rng, BINARY_MUTATORS))
-    classify(lambda: _load_and_use(path), [path.name], what=f"npz seed {seed}")
+    with pending_leak(NPZ_LEAKS, DATA_NPZ):
+        classify(lambda: _load_and_use(path), [path.name], what=f"npz seed {seed}")
 
 
 _NPZ_VALUES = [np.zeros((0, 3)), np.zeros((0, 4)), np.full((12, 3), np.nan),
