@@ -14,7 +14,10 @@ orientations are world-frame rotation vectors in radians. See ``docs/method.md``
 from . import quaternion
 from .gaussian import RegularizationWarning
 from .io import load
+from .kernels import set_backend
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
+from .product import product
+from .reach import reachable_grasps
 from .regression import Regression
 from .space import Space
 
@@ -22,11 +25,14 @@ __all__ = [
     "Space",
     "QGMM",
     "load",
+    "product",
     "Regression",
     "FitProgress",
     "ConvergenceWarning",
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "reachable_grasps",
+    "set_backend",
 ]
 __version__ = "0.1.0"

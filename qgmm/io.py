@@ -25,7 +25,6 @@ from typing import IO, Any
 
 import numpy as np
 
-from . import gaussian
 from .mixture import QGMM
 from .space import Space
 
@@ -149,9 +148,10 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
     hyper = doc.get("hyperparameters", {})
     if not isinstance(hyper, dict):
         raise fail(f"damaged model file: \"hyperparameters\" must be an object, got {hyper!r:.80}")
+    kwargs = {"random_state": doc.get("random_state"),
+              **{h: hyper[h] for h in _HYPER if h in hyper}}
     try:
-        model = QGMM(space, K, covariance_type=ctype, random_state=doc.get("random_state"),
-                     **{h: hyper[h] for h in _HYPER if h in hyper})
+        QGMM(space, K, covariance_type=ctype, **kwargs)  # checks K and the hyperparameters first
     except (TypeError, ValueError) as exc:
         raise fail(f"damaged model file: {exc}") from None
     D = space.tangent_dim
@@ -169,15 +169,15 @@ def model_from_dict(doc: Any, source: str = "<model>") -> QGMM:
             norms = np.linalg.norm(means[:, space.columns(name)], axis=1)
         if not np.all(np.abs(norms - 1.0) <= 1e-9):
             raise fail(f"damaged model file: mean of {name!r} is not a unit quaternion")
-    model.weights_, model.means_, model.covariances_ = weights, means, covs
-    prec = gaussian.precision_cholesky(covs, ctype)  # positive definite: checked above
-    if not np.all(np.isfinite(prec)):
+    try:
+        model = QGMM.from_parameters(space, weights, means, covs, ctype, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise fail(f"damaged model file: {exc}") from None
+    if not np.all(np.isfinite(model.precisions_cholesky_)):
         raise fail("damaged model file: covariances are too close to singular for float64")
-    model.precisions_cholesky_ = prec
     converged, n_iter, lower_bound, history = _fit_block(doc.get("fit", {}), fail)
     model.converged_, model.n_iter_ = converged, n_iter
     model.lower_bound_, model.history_ = lower_bound, history
-    model._conditioners = {}
     return model
 
 

@@ -227,7 +227,10 @@ def write(tmp_path, text, name="bad.csv"):
     ("# only a comment\n\n", r"empty file"),
     ("x,y,z\n", r"no data rows after the header"),
 ])
-def test_bad_csv_files(tmp_path, text, pattern):
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_bad_csv_files(tmp_path, monkeypatch, engine, text, pattern):
+    if engine == "numpy":  # the fallback without pandas gives the same messages
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
     path = write(tmp_path, text)
     with pytest.raises(ValueError, match=pattern) as info:
         load_poses(path)
@@ -236,11 +239,14 @@ def test_bad_csv_files(tmp_path, text, pattern):
 
 @pytest.mark.parametrize("text, pattern", [
     ("0 1 2 3 0 0 0 1\n0 1 2 3 0 0 1\n", r"line 2: 7 fields, expected 8"),
-    ("# c\n0 1 2 3 0 0 0 1\n0 1 2 3 0 x 0 1\n", r"line 3, field 6 \(qy\): 'x' is not a number"),
+    ("# c\n0 1 2 3 0 0 0 1\n0 1 2 3 0 x 0 1\n", r"line 3, column 'qy': 'x' is not a number"),
     ("0 1 2 3 0 0 0 1\n0 1 2 nan 0 0 0 1\n", r"line 2: column 'tz' is nan"),
     ("0 1 2 3 0 0 0 0\n", r"line 1: zero quaternion"),
 ])
-def test_bad_tum_files(tmp_path, text, pattern):
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_bad_tum_files(tmp_path, monkeypatch, engine, text, pattern):
+    if engine == "numpy":
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
     with pytest.raises(ValueError, match=pattern):
         load_poses(write(tmp_path, text, "bad.tum"))
 
@@ -284,11 +290,62 @@ def test_other_bad_inputs(tmp_path):
         save_poses(tmp_path / "x.tum", make_data())
 
 
-def test_large_csv_round_trips(tmp_path):
-    n = 200_000
+@pytest.mark.parametrize("engine", ["pandas", "numpy"])
+def test_large_csv_round_trips(tmp_path, monkeypatch, engine):
+    if engine == "numpy":
+        monkeypatch.setattr("qgmm.data.text._read_pandas", lambda *a, **k: None)
+    n = 100_000
     rng = np.random.default_rng(0)
     data = PoseData(rng.normal(size=(n, 3)), Q.random(n, rng), time=np.arange(n) * 0.01,
                     demo=np.arange(n) // 1000)
     save_poses(tmp_path / "big.csv", data)
     back = load_poses(tmp_path / "big.csv")  # the vectorised path (speed: benchmarks/)
     assert_same(data, back)
+
+
+# ----------------------------------------- trusted constructor, vocabulary
+def test_create_validates_and_names_the_source():
+    q = Q.random(3, np.random.default_rng(0))
+    data = PoseData.create(quaternions=q, joints=np.zeros((3, 7)), source="arm.npz")
+    assert data.joints.shape == (3, 7) and data.time_origin == 0.0
+    with pytest.raises(ValueError, match=r"arm\.npz.*joints.*\(N, n_joints\)"):
+        PoseData.create(quaternions=q, joints=np.zeros(3), source="arm.npz")
+    with pytest.raises(ValueError, match=r"arm\.npz, line 7: column 'qx'"):
+        bad = q.copy()
+        bad[1, 1] = np.nan
+        PoseData.create(quaternions=bad, source="arm.npz", row_label=lambda i: f"line {i + 6}",
+                        columns={"quaternions": ["qw", "qx", "qy", "qz"]})
+    with pytest.raises(ValueError, match="mismatched lengths"):
+        PoseData.create(quaternions=q, joints=np.zeros((4, 7)))
+    with pytest.raises(ValueError, match="time_origin"):
+        PoseData.create(quaternions=q, time_origin=np.inf)
+    # copy=False keeps float64 arrays without a copy
+    joints = np.zeros((3, 2))
+    assert PoseData.create(quaternions=q, joints=joints, copy=False).joints is joints
+    assert PoseData.create(quaternions=q, joints=joints).joints is not joints
+
+
+def test_joints_kept_by_subset_and_slicing():
+    data = make_data(n=20)
+    part = data.subset(slice(2, 9, 3))
+    assert np.array_equal(part.joints, data.joints[2:9:3])
+    mask = np.arange(20) % 2 == 0
+    assert np.array_equal(data.subset(mask).joints, data.joints[mask])
+
+
+def test_pose_vocabulary():
+    from qgmm.data import POSE_VARIABLES, is_pose_space, pose_space
+
+    assert dict(POSE_VARIABLES) == {"time": 1, "position": 3, "orientation": "quaternion"}
+    assert pose_space() == Space(time=1, position=3, orientation="quaternion")
+    assert pose_space(["orientation", "time"]) == Space(orientation="quaternion", time=1)
+    assert pose_space("position, orientation") == Space(position=3, orientation="quaternion")
+    for bad in (["speed"], [], ["time", "time"], [3]):
+        with pytest.raises(ValueError):
+            pose_space(bad)
+    assert is_pose_space(Space(time=1, orientation="quaternion"))
+    assert not is_pose_space(Space(time=1))
+    assert not is_pose_space(Space(position=2))
+    assert not is_pose_space(Space(position=3, speed=1))
+    with pytest.raises(TypeError):
+        POSE_VARIABLES["time"] = 2  # read only

@@ -193,23 +193,3 @@ def case_params(n_default: int, n_long: int, *, pending: dict[int, str] | None =
             marks.append(pytest.mark.xfail(strict=True, reason=pending[s]))
         out.append(pytest.param(s, id=f"s{s}", marks=marks))
     return out
-
-
-@contextlib.contextmanager
-def pending_leak(patterns: Iterable[str], reason: str):
-    """Turn a failure whose message contains one of ``patterns`` into an xfail: for a
-    known class whose outcome is not deterministic (it depends on the hash seed), so a
-    fixed list of seeds cannot be marked."""
-    try:
-        yield
-    except AssertionError as exc:
-        if any(p in str(exc) for p in patterns):
-            pytest.xfail(reason)
-        raise
-
-
-#: Why cases fail while the pose-file fixes of issue 13 (qgmm/data.py) are pending.
-DATA_OVERFLOW = "pending data.py fix (issue 13): quaternion overflow in data._unit_canonical"
-DATA_NPZ = "pending data.py fix (issue 13): damaged NPZ leaks zlib/NotImplementedError/..."
-ROBOT_CYCLE = "pending robot.py fix (issue 13): a joint cycle hangs Robot._path"
-DATA_CSV_CELL = "pending data.py fix (issue 13): a CSV cell over 131072 characters: _csv.Error"

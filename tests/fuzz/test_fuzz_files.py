@@ -13,15 +13,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from fuzzlib import (
-    DATA_CSV_CELL,
-    DATA_NPZ,
-    DATA_OVERFLOW,
-    ROBOT_CYCLE,
-    case_params,
-    classify,
-    pending_leak,
-)
+from fuzzlib import case_params, classify
 from mutate import BINARY_MUTATORS, deep_nesting, mutate_bytes, mutate_json, mutate_urdf
 
 import qgmm
@@ -32,18 +24,12 @@ from qgmm.robot import Robot
 
 N_ROWS = 12
 
-# Seeds that fail until the data.py fixes of issue 13 land (strict xfail: they fail
-# the run once fixed, the cue to delete them here).
-PENDING_CSV = {112: DATA_OVERFLOW, 143: DATA_CSV_CELL, 436: DATA_OVERFLOW, 765: DATA_OVERFLOW}
-PENDING_TUM = {178: DATA_OVERFLOW}
-PENDING_URDF = {91: ROBOT_CYCLE, 137: ROBOT_CYCLE}
-# Damaged NPZ archives: which exception leaks depends on the hash seed (the loader
-# iterates a set), so these are xfailed by message, not by seed.
-NPZ_LEAKS = ("leaked zlib.error", "leaked builtins.NotImplementedError", "leaked builtins.Runtime",
-             "leaked builtins.EOFError", "leaked zipfile", "leaked builtins.MemoryError",
-             "leaked builtins.AttributeError", "leaked tokenize", "leaked builtins.OverflowError")
-PENDING_NPZ_ARRAYS = {14: DATA_OVERFLOW, 187: DATA_NPZ, 200: DATA_OVERFLOW, 219: DATA_OVERFLOW,
-                      220: DATA_OVERFLOW, 238: DATA_OVERFLOW, 279: DATA_NPZ}
+# Seeds still failing for a fix owned elsewhere: {seed: reason}, xfail(strict=True).
+# (Empty now: the data.py and robot.py fixes of issue 13 landed.)
+PENDING_CSV: dict[int, str] = {}
+PENDING_TUM: dict[int, str] = {}
+PENDING_URDF: dict[int, str] = {}
+PENDING_NPZ_ARRAYS: dict[int, str] = {}
 
 
 def _poses(n=N_ROWS, seed=0) -> PoseData:
@@ -114,8 +100,7 @@ def test_npz_byte_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([3, seed])
     path = tmp_path / f"case{seed}.npz"
     path.write_bytes(mutate_bytes(base_files["npz"], rng, BINARY_MUTATORS))
-    with pending_leak(NPZ_LEAKS, DATA_NPZ):
-        classify(lambda: _load_and_use(path), [path.name], what=f"npz seed {seed}")
+    classify(lambda: _load_and_use(path), [path.name], what=f"npz seed {seed}")
 
 
 _NPZ_VALUES = [np.zeros((0, 3)), np.zeros((0, 4)), np.full((12, 3), np.nan),
@@ -173,7 +158,6 @@ def test_degenerate_contents(fmt, content, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"{fmt} {content[:8]!r}")
 
 
-@pytest.mark.xfail(strict=True, reason=DATA_NPZ + " (MemoryError for a huge declared shape)")
 def test_zip_bomb_like_npz_is_bounded(tmp_path):
     """A small archive whose member claims a huge size: an error, not a MemoryError."""
     path = tmp_path / "bomb.npz"
