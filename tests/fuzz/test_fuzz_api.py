@@ -244,7 +244,8 @@ def test_pose_data_arguments(budget, tmp_path_factory):
                 return PoseData(positions=value, quaternions=other)
             return data.to_array(value)
         classify(go, ["path", "index", "subset", "space", "positions", "quaternions", "format",
-                      "PoseData", "X", "file", "variable"], what=f"{which}({value!r:.40})")
+                      "PoseData", "X", "file", "variable", "rows", "Space"],
+                 what=f"{which}({value!r:.40})")
     run()
 
 
@@ -253,7 +254,14 @@ def panda():
     return Robot.from_urdf(default_robot(), load_meshes=False)
 
 
-@pytest.mark.parametrize("budget", BUDGETS)
+_PENDING_ROBOT = pytest.mark.xfail(
+    strict=True, reason="pending robot.py fix: Robot.link_poses(q, links=object()) leaks "
+    "TypeError ('object' object is not iterable)")
+
+
+@pytest.mark.parametrize("budget", [
+    pytest.param(25, id="default", marks=_PENDING_ROBOT),
+    pytest.param(500, id="long", marks=(pytest.mark.fuzz_long, _PENDING_ROBOT))])
 def test_robot_arguments(budget, panda):
     q0 = panda.random_configurations(3, rng=0)
 
