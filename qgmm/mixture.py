@@ -638,7 +638,13 @@ class QGMM:
         estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
         fused = kernels.compiled()
         if fused is not None:
-            return fused.log_joint(self.space, estep, X)
+            out = fused.log_joint(self.space, estep, X)
+            # Samples whose distance to every component overflows: the numpy path finds
+            # their nearest component (gaussian.log_density_stack).
+            far = np.flatnonzero(~np.isfinite(out).any(axis=0) | np.isnan(out).any(axis=0))
+            if far.size:
+                out[:, far] = estep.log_joint(np.ascontiguousarray(X[far].T))
+            return out
         out = np.empty((self.n_components, X.shape[0]))
         for sl in self._chunks(X.shape[0]):
             out[:, sl] = estep.log_joint(np.ascontiguousarray(X[sl].T))
@@ -652,7 +658,12 @@ class QGMM:
         if fused is not None:  # log-sum-exp in the kernel: no (K, N) array
             self._check_fitted()
             estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
-            return fused.log_likelihood(self.space, estep, X)
+            values = fused.log_likelihood(self.space, estep, X)
+            far = np.flatnonzero(~np.isfinite(values))  # overflowed: see _log_joint_all
+            if far.size:
+                values[far] = gaussian.normalize_log_in_place(
+                    estep.log_joint(np.ascontiguousarray(X[far].T)))
+            return values
         return gaussian.normalize_log_in_place(self._log_joint_all(X))
 
     def score(self, X: ArrayLike | Mapping[str, ArrayLike],

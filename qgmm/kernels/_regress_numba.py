@@ -27,7 +27,8 @@ QUERY_BLOCK = 64
 def _rotvec(rw, rx, ry, rz, out, t):
     """``2 log(sign(w) r)`` into ``out[t:t+3]`` (atan(|v|/|w|) form of ``rotvec_into``)."""
     vn = math.sqrt(rx * rx + ry * ry + rz * rz)
-    s = math.copysign(2.0 * math.atan(vn / abs(rw)) / max(vn, 1e-300), rw)
+    sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))  # w = ±0
+    s = math.copysign(2.0 * math.atan(vn / abs(rw)) / max(vn, 1e-300), sw)
     out[t] = rx * s
     out[t + 1] = ry * s
     out[t + 2] = rz * s
@@ -207,7 +208,8 @@ def _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_de
                 _rotvec(rw, rx, ry, rz, d, t)
                 aw = abs(rw)
                 f = 1.0 / (1.0 + aw)
-                sg = math.copysign(1.0, rw)
+                sg = math.copysign(1.0, rw if rw != 0.0 else (
+                    rx if rx != 0.0 else (ry if ry != 0.0 else rz)))
                 u0, u1, u2 = rx * sg, ry * sg, rz * sg
                 # |w| I + u uᵀ / (1 + |w|) - [u]x
                 A[t, t] = u0 * (u0 * f) + aw
