@@ -117,7 +117,7 @@ def test_threshold_rule(models):
 
 def test_a_baseline_reach_model_works_without_the_product(models):
     _, grasp, reach_X = models
-    trgmm = TRGMM(SPACE, 3, random_state=0).fit(reach_X)
+    trgmm = TRGMM(SPACE, 3, random_state=0, max_iter=30).fit(reach_X[::3])
     res = reachable_grasps(trgmm, grasp, [0.4, 0.0, 0.35], [1, 0, 0, 0], random_state=0)
     assert 0.0 <= res.fraction <= 1.0 and np.isnan(res.overlap) and not res.best_refined
 

@@ -4,6 +4,7 @@
 from .base import AppContext, Tab
 from .data import DataTab
 from .export import ExportTab
+from .grasp import GraspTab
 from .model import ModelTab
 from .query import QueryTab
 from .view import ViewTab
@@ -13,8 +14,9 @@ TABS: tuple[type[Tab], ...] = (
     ModelTab,
     ViewTab,
     QueryTab,
+    GraspTab,
     ExportTab,
 )
 
 __all__ = ["TABS", "AppContext", "Tab", "DataTab", "ModelTab", "ViewTab", "QueryTab",
-           "ExportTab"]
+           "GraspTab", "ExportTab"]

@@ -1,0 +1,271 @@
+"""The Grasp tab: drag an object around the robot and see which of its grasps the arm can reach.
+
+An object (a bundled mug, box or bottle, or an uploaded STL/OBJ/PLY mesh) is drawn with a
+transform gizmo. Its grasp model (a QGMM of antipodal Panda-hand grasps in the object frame,
+``GRASP_K`` components) is drawn at the object's pose as small gripper glyphs (palm and two
+fingers, one batched mesh), coloured from red (unreachable) to green (reachable) by each
+component's reachable probability from :func:`qgmm.reachable_grasps` against the app's current
+model. The readout gives the overall fraction and the best grasp, and the robot is drawn at the
+IK solution of the best grasp (seeded from the last solution, so it follows the drag smoothly).
+When the data is not a robot's reachable space, the readout says so: the fraction is then
+relative to whatever the current model describes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+import viser
+
+from qgmm import QGMM, Space
+from qgmm.grasps import PANDA_HAND, antipodal_grasps, load_mesh
+from qgmm.reach import reach_threshold, reachable_grasps
+
+from ..readouts import orientation_text, position_text
+from ..state import display_subset
+from .base import Tab
+
+GRASP_K = 8
+LEVEL = 0.01
+N_SAMPLES = 1000            # Monte Carlo draws per update (live drag)
+UPLOAD_GRASPS = 600         # grasps sampled for an uploaded mesh
+THRESHOLD_ROWS = 5000       # data rows of the threshold rule
+START_POSITION = (0.5, 0.0, 0.1)
+SPACE = Space(position=3, orientation="quaternion")
+MESH_SUFFIXES = (".stl", ".obj", ".ply")
+_BOX = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+_BOX_V, _BOX_F = np.asarray(_BOX.vertices, np.float32), np.asarray(_BOX.faces, np.uint32)
+_RED, _GREEN = np.array([220.0, 50.0, 40.0]), np.array([40.0, 190.0, 70.0])
+
+
+def glyph_instances(positions: np.ndarray, wxyz: np.ndarray, probability: np.ndarray
+                    ) -> dict[str, np.ndarray]:
+    """Batched box instances (3 per grasp: two fingers and the palm) of gripper glyphs at TCP
+    poses ``positions (K, 3)``, ``wxyz (K, 4)``, coloured red -> green by ``probability``."""
+    from qgmm import quaternion as quat
+
+    centres, sizes = PANDA_HAND.boxes(0.04)                       # (3, 3) each, TCP frame
+    R = quat.to_matrix(wxyz)                                      # (K, 3, 3)
+    world = positions[:, None, :] + np.einsum("kij,bj->kbi", R, centres)
+    p = np.clip(np.asarray(probability, float), 0.0, 1.0)[:, None]
+    rgb = ((1.0 - p) * _RED + p * _GREEN).astype(np.uint8)
+    K = positions.shape[0]
+    return {"positions": world.reshape(-1, 3).astype(np.float32),
+            "wxyzs": np.repeat(wxyz, 3, axis=0).astype(np.float32),
+            "scales": np.tile(sizes, (K, 1)).astype(np.float32),
+            "colors": np.repeat(rgb, 3, axis=0)}
+
+
+class GraspTab(Tab):
+    title = "Grasp"
+
+    def build(self, gui: Any) -> None:
+        from qgmm.assets import list_objects
+
+        self.objects: dict[str, Path] = dict(list_objects())
+        self.show = gui.add_checkbox(
+            "Show the object", False,
+            hint="Draw the object, its grasps and the gizmo; drag the gizmo to move it")
+        self.show.on_update(lambda _e: self._on_show())
+        self.choice = gui.add_dropdown("Object", list(self.objects), initial_value="mug")
+        self.choice.on_update(lambda _e: self._load_object())
+        self.upload = gui.add_upload_button(
+            "Upload mesh", icon=viser.Icon.UPLOAD, mime_type="*/*",
+            hint="An STL, OBJ or PLY mesh in metres; its grasps are sampled here")
+        self.upload.on_upload(self._on_upload)
+        self.follow = gui.add_checkbox("Robot reaches the best grasp", True)
+        self.readout = gui.add_markdown("Tick *Show the object* to place it near the robot.")
+        self.lock = threading.RLock()
+        self.models: dict[str, tuple[Any, QGMM]] = {}   # name -> (mesh, grasp model)
+        self.position = np.array(START_POSITION, float)
+        self.wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+        self.last = None
+        self.last_q: np.ndarray | None = None
+        self.last_seconds = float("nan")
+        self._threshold: tuple[Any, float] | None = None
+        self._pending = False
+        self._gizmo = None
+        self._object = None
+
+    # ------------------------------------------------------------- objects
+    def _grasp_model(self, name: str) -> tuple[Any, QGMM]:
+        with self.lock:
+            if name not in self.models:
+                from qgmm.assets import object_grasps
+                from qgmm.data import load_poses
+
+                mesh, _ = load_mesh(self.objects[name])
+                try:
+                    grasps = load_poses(object_grasps(name))
+                except ValueError:  # an uploaded mesh: sample its grasps
+                    grasps = antipodal_grasps(mesh, UPLOAD_GRASPS, random_state=0)
+                model = QGMM(SPACE, min(GRASP_K, len(grasps)), random_state=0).fit(
+                    grasps.to_array(SPACE))
+                self.models[name] = (mesh, model)
+            return self.models[name]
+
+    def _on_upload(self, event: Any) -> None:
+        upload = self.upload.value
+        name = Path(upload.name).name
+        if Path(name).suffix.lower() not in MESH_SUFFIXES:
+            self.app.notify("Not a mesh", f"{name}: upload an STL, OBJ or PLY file",
+                            event.client)
+            return
+        path = self.app.upload_dir / name
+        path.write_bytes(upload.content)
+
+        def work() -> None:
+            self.app.set_activity(f"Sampling grasps of {name}…")
+            try:
+                mesh, _ = load_mesh(path)
+                grasps = antipodal_grasps(mesh, UPLOAD_GRASPS, random_state=0)
+                model = QGMM(SPACE, min(GRASP_K, len(grasps)), random_state=0).fit(
+                    grasps.to_array(SPACE))
+            except (ValueError, OSError) as exc:
+                self.app.notify("Mesh not usable", f"{name}: {exc}", event.client)
+                return
+            finally:
+                self.app.set_activity("")
+            label = f"{Path(name).stem} (upload)"
+            with self.lock:
+                self.objects[label] = path
+                self.models[label] = (mesh, model)
+            with self.app.quietly():
+                self.choice.options = list(self.objects)
+                self.choice.value = label
+            self._load_object()
+
+        threading.Thread(target=work, daemon=True).start()
+
+    def _load_object(self) -> None:
+        if not self.show.value:
+            return
+        try:
+            mesh, _ = self._grasp_model(self.choice.value)
+        except (ValueError, OSError) as exc:
+            self.readout.content = f"Could not load {self.choice.value}: {exc}"
+            return
+        scene = self.app.server.scene
+        self._object = scene.add_mesh_simple(
+            "/grasp/object", np.asarray(mesh.vertices, np.float32),
+            np.asarray(mesh.faces, np.uint32), color=(150, 160, 185), opacity=0.85,
+            position=tuple(self.position), wxyz=tuple(self.wxyz))
+        if self._gizmo is None:
+            self._gizmo = scene.add_transform_controls(
+                "/grasp/gizmo", scale=0.2, line_width=2.0, opacity=0.9, depth_test=False,
+                position=tuple(self.position), wxyz=tuple(self.wxyz))
+            self._gizmo.on_update(self._on_gizmo)
+        self.update()
+
+    def _on_show(self) -> None:
+        if self.show.value:
+            self._load_object()
+            return
+        scene = self.app.server.scene
+        for name in ("/grasp/object", "/grasp/glyphs", "/grasp/gizmo", "/grasp/best"):
+            if scene.get_handle_by_name(name) is not None:
+                scene.remove_by_name(name)
+        self._gizmo = self._object = None
+        self.readout.content = "Tick *Show the object* to place it near the robot."
+
+    def _on_gizmo(self, event: Any) -> None:
+        handle = event.target
+        with self.lock:
+            self.position = np.array(handle.position, float)
+            self.wxyz = np.array(handle.wxyz, float)
+        self.update()
+
+    # ------------------------------------------------------------- update
+    def _threshold_for(self, model: Any, version: int) -> float:
+        if self._threshold is not None and self._threshold[0] == version:
+            return self._threshold[1]
+        data = self.app.state.data
+        if data is not None and {"position", "orientation"} <= set(data.variables):
+            rows = display_subset(len(data), THRESHOLD_ROWS, seed=5)
+            tau = reach_threshold(model, LEVEL, data=data.array(("position", "orientation"),
+                                                                  rows))
+        else:
+            tau = reach_threshold(model, LEVEL)
+        self._threshold = (version, tau)
+        return tau
+
+    def update(self) -> None:
+        """Recompute and redraw for the current object pose (coalesces a burst of drags)."""
+        if not self.lock.acquire(blocking=False):
+            self._pending = True
+            return
+        try:
+            while True:
+                self._pending = False
+                self._update_once()
+                if not self._pending:
+                    break
+        finally:
+            self.lock.release()
+
+    def _update_once(self) -> None:
+        if not self.show.value or self._object is None:
+            return
+        t0 = time.perf_counter()
+        app = self.app
+        st = app.state
+        with st.lock:
+            model, version = st.model, st.model_version
+        position, wxyz = self.position.copy(), self.wxyz.copy()
+        self._object.position, self._object.wxyz = tuple(position), tuple(wxyz)
+        _, grasp = self._grasp_model(self.choice.value)
+        if model is None or model.space != SPACE:
+            self.readout.content = (
+                "Fit a model over **position and orientation** (the reachable space of a "
+                "robot, from the Data tab) to see which grasps are reachable.")
+            self._draw(grasp.transform(wxyz, position), np.zeros(grasp.n_components))
+            return
+        tau = self._threshold_for(model, version)
+        res = reachable_grasps(model, grasp, position, wxyz, n_samples=N_SAMPLES,
+                               threshold=tau, random_state=0, refine_steps=3)
+        self.last = res
+        self._draw(res.grasp_model, res.per_component)
+        lines = [f"**Reachable grasps: {100 * res.fraction:.1f} %** "
+                 f"(± {100 * res.fraction_error:.1f}; {res.n_samples} draws per component)"]
+        robot = app.robot
+        if res.best_reachable:
+            lines.append(f"Best grasp (component {res.best_component}): "
+                         f"{position_text(res.best_position)}; "
+                         f"{orientation_text(res.best_quaternion)}")
+        else:
+            lines.append("No grasp is in the reachable space here.")
+        if robot is None:
+            lines.append("*The current data is not a robot's reachable space: the fraction is "
+                         "relative to the fitted model of the data, and there is no robot to "
+                         "show.*")
+        elif res.best_reachable and self.follow.value:
+            ik = robot.robot.ik(res.best_position, res.best_quaternion, link=robot.link,
+                                q0=self.last_q, n_starts=4, random_state=0,
+                                position_tol=2e-3, angle_tol=2.0, max_iter=60)
+            if bool(ik.success):
+                self.last_q = np.asarray(ik.q, float)
+                app.scene.robot.pose(self.last_q)
+                lines.append(f"The arm reaches it by IK ({robot.link}).")
+            else:
+                lines.append(f"IK did not reach it ({float(ik.position_error) * 1000:.0f} mm, "
+                             f"{float(ik.angle_error):.0f}° off).")
+        self.last_seconds = time.perf_counter() - t0
+        self.readout.content = "  \n".join(lines)
+
+    def _draw(self, moved: QGMM, probability: np.ndarray) -> None:
+        means = np.asarray(moved.means_, float)
+        c = glyph_instances(means[:, :3], means[:, 3:], probability)
+        self.app.server.scene.add_batched_meshes_simple(
+            "/grasp/glyphs", _BOX_V, _BOX_F, batched_wxyzs=c["wxyzs"],
+            batched_positions=c["positions"], batched_scales=c["scales"],
+            batched_colors=c["colors"], lod="off")
+
+    # ---------------------------------------------------------------- hooks
+    def on_model(self, model: QGMM | None, record: Any) -> None:
+        self._threshold = None
+        self.update()
