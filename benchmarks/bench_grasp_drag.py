@@ -1,0 +1,101 @@
+"""The app's Grasp tab: time from a gizmo update to the redrawn scene (server side).
+
+The app opens the bundled Panda (its sampled reachable space, a K-component model, default 16)
+and the Grasp tab shows the mug (an 8-component grasp model). Each measurement is one call of
+the tab's gizmo handler with the gizmo moved along a drag path: it runs
+``qgmm.reachable_grasps``, redraws the object, the batched gripper glyphs and the readout, and
+solves IK for the best grasp and poses the robot — everything the server does between the
+browser's gizmo message and the scene messages it sends back (the browser's own render time and
+the network are not included). The peer, in the same process at the same poses, is
+``reachable_grasps`` alone, so the ratio is the cost of drawing and IK.
+
+    python benchmarks/bench_grasp_drag.py              # K = 16, 40 updates
+    python benchmarks/bench_grasp_drag.py --quick      # K = 4, 8 updates
+    python benchmarks/bench_grasp_drag.py --out benchmarks/results/grasp_drag.md
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+from common import (
+    apply_thread_limit,
+    base_parser,
+    emit,
+    environment_report,
+    fmt_time,
+    load1,
+    markdown_table,
+)
+
+
+def main() -> None:
+    parser = base_parser(__doc__.splitlines()[0])
+    parser.add_argument("--components", type=int, default=None)
+    args = parser.parse_args()
+    K = args.components or (4 if args.quick else 16)
+    n = args.repeats or (8 if args.quick else 40)
+    apply_thread_limit(args.blas_threads)
+    header = environment_report("Grasp tab: gizmo update to redrawn scene")
+    print(header, flush=True)
+
+    from app import create_app
+    from app.sources import default_choice
+    from app.tabs import GraspTab
+    from qgmm import reachable_grasps
+
+    server, app = create_app(port=0, n_components=K)
+    app.robot_samples = 5000 if args.quick else 20_000
+    try:
+        app.start(choice=default_choice(app.catalog))
+        end = time.monotonic() + 600
+        while time.monotonic() < end and not (
+                app.model is not None and app.model.n_components == K and app.robot is not None):
+            time.sleep(0.2)
+        if app.model is None or app.model.n_components != K:
+            raise SystemExit("the app did not fit its model in time")
+        app.worker.idle(120)
+        tab = app.tab(GraspTab)
+        tab.show.value = True
+        tab._on_show()
+
+        class Event:
+            target = tab._gizmo
+
+        path = [(0.35 + 0.4 * s, 0.25 * np.sin(4 * s), 0.1 + 0.1 * s)
+                for s in np.linspace(0.0, 1.0, n)]
+        drag, alone, loads = [], [], []
+        _, grasp = tab._grasp_model(tab.choice.value)
+        tau = tab._threshold_for(app.model, app.state.model_version)
+        tab._gizmo.position = path[0]
+        tab._on_gizmo(Event())  # warm-up
+        for p in path:
+            tab._gizmo.position = p
+            t0 = time.perf_counter()
+            tab._on_gizmo(Event())
+            drag.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            reachable_grasps(app.model, grasp, np.array(p), tab.wxyz, n_samples=1000,
+                             threshold=tau, random_state=0, refine_steps=3)
+            alone.append(time.perf_counter() - t0)
+            loads.append(load1())
+        fraction = tab.last.fraction
+    finally:
+        app.close()
+        server.stop()
+    med_d, med_a = statistics.median(drag), statistics.median(alone)
+    rows = [[f"gizmo update -> redrawn scene (reach K={K}, grasp K=8)", fmt_time(med_d),
+             f"{min(drag):.3g}-{max(drag):.3g}", fmt_time(float(np.percentile(drag, 90))),
+             f"{med_d / med_a:.1f}x peer", f"{max(loads):.1f}"],
+            ["  peer: reachable_grasps alone (n_samples=1000)", fmt_time(med_a),
+             f"{min(alone):.3g}-{max(alone):.3g}", fmt_time(float(np.percentile(alone, 90))),
+             "1x", f"{max(loads):.1f}"]]
+    table = markdown_table(["what", "median", "spread (s)", "p90", "ratio", "load"], rows)
+    emit(header + "\n" + table + f"\n\n{n} updates along a drag path; last reachable fraction "
+         f"{fraction:.2f}.\n", args.out)
+
+
+if __name__ == "__main__":
+    main()
