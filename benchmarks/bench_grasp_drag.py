@@ -6,7 +6,8 @@ the tab's gizmo handler with the gizmo moved along a drag path: it runs
 ``qgmm.reachable_grasps``, redraws the object, the batched gripper glyphs and the readout, and
 solves IK for the best grasp and poses the robot — everything the server does between the
 browser's gizmo message and the scene messages it sends back (the browser's own render time and
-the network are not included). The peer, in the same process at the same poses, is
+the network are not included). While dragging the tab takes the fast path (no refinement of the
+best grasp); it refines once on release. The peer, in the same process at the same poses, is
 ``reachable_grasps`` alone, so the ratio is the cost of drawing and IK.
 
     python benchmarks/bench_grasp_drag.py              # K = 16, 40 updates
@@ -70,6 +71,7 @@ def main() -> None:
         _, grasp = tab._grasp_model(tab.choice.value)
         tau = tab._threshold_for(app.model, app.state.model_version)
         tab._gizmo.position = path[0]
+        tab._dragging = True  # as between the browser's drag-start and drag-end messages
         tab._on_gizmo(Event())  # warm-up
         for p in path:
             tab._gizmo.position = p
@@ -78,7 +80,7 @@ def main() -> None:
             drag.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             reachable_grasps(app.model, grasp, np.array(p), tab.wxyz, n_samples=1000,
-                             threshold=tau, random_state=0, refine_steps=3)
+                             threshold=tau, random_state=0, refine_steps=0)
             alone.append(time.perf_counter() - t0)
             loads.append(load1())
         fraction = tab.last.fraction
@@ -86,10 +88,11 @@ def main() -> None:
         app.close()
         server.stop()
     med_d, med_a = statistics.median(drag), statistics.median(alone)
+    tab._dragging = False
     rows = [[f"gizmo update -> redrawn scene (reach K={K}, grasp K=8)", fmt_time(med_d),
              f"{min(drag):.3g}-{max(drag):.3g}", fmt_time(float(np.percentile(drag, 90))),
              f"{med_d / med_a:.1f}x peer", f"{max(loads):.1f}"],
-            ["  peer: reachable_grasps alone (n_samples=1000)", fmt_time(med_a),
+            ["  peer: reachable_grasps alone (n_samples=1000, no refinement)", fmt_time(med_a),
              f"{min(alone):.3g}-{max(alone):.3g}", fmt_time(float(np.percentile(alone, 90))),
              "1x", f"{max(loads):.1f}"]]
     table = markdown_table(["what", "median", "spread (s)", "p90", "ratio", "load"], rows)

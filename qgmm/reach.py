@@ -270,7 +270,8 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
         if overlap:
             overlap_value = float(product(moved, reach_model)[1])
         if best_reachable and refine_steps:
-            local = product(_dominant(moved, best), _dominant(reach_model, best))[0]
+            local = product(_dominant(moved, best), _dominant(reach_model, best),
+                            steps=_PRODUCT_STEPS)[0]
             best, refined = _refine(local, reach_model, best, tau, refine_steps)
     pos = space.columns("position")
     rot = space.columns(space.quaternion_names[0])
@@ -291,13 +292,36 @@ def _is_qgmm(model) -> bool:
 #: the refinement climbs (they carry no density there), at most ``_MAX_LOCAL`` per model.
 _MIN_RESPONSIBILITY = 1e-3
 _MAX_LOCAL = 4
+#: Gauss-Newton re-centring steps of the local product (its default is 10).
+_PRODUCT_STEPS = 4
+
+
+def _point_log_joint(model, x: Array) -> Array:
+    """``log w_k + log N_k(x)`` ``(K,)`` of a fitted QGMM at one point ``x`` (ambient).
+
+    The same Gaussian as ``score_samples`` (``gaussian.log_density_stack`` in each
+    component's chart), without the batch machinery: the refinement evaluates single points.
+    """
+    Z = log_from(model.space, np.asarray(model.means_), x[None, :])       # (K, D)
+    prec_chol = model.precisions_cholesky_
+    log_det = gaussian.log_det_precision(prec_chol, model.covariance_type)
+    with np.errstate(divide="ignore"):
+        log_w = np.log(np.asarray(model.weights_, dtype=np.float64))
+    return log_w + gaussian.log_density_stack(Z[:, :, None], prec_chol, model.covariance_type,
+                                              log_det)[:, 0]
+
+
+def _log_sum(values: Array) -> float:
+    top = float(np.max(values))
+    return top if not np.isfinite(top) else top + float(np.log(np.sum(np.exp(values - top))))
 
 
 def _dominant(model, x: Array):
     """The sub-mixture of ``model``'s components that carry its density at ``x``."""
     from .mixture import QGMM
 
-    resp = model.predict_proba(x[None])[0]
+    joint = _point_log_joint(model, x)
+    resp = np.exp(joint - _log_sum(joint))
     idx = np.argsort(resp)[::-1][:_MAX_LOCAL]
     idx = idx[resp[idx] >= _MIN_RESPONSIBILITY * resp[idx[0]]]
     w = np.asarray(model.weights_)[idx]
@@ -314,10 +338,11 @@ def _refine(prod, reach_model, x: Array, tau: float, steps: int) -> tuple[Array,
     space = prod.space
     prec = np.linalg.inv(gaussian.as_full(prod.covariances_, prod.covariance_type))
     current = x
-    score = float(prod.score_samples(current[None])[0])
+    joint = _point_log_joint(prod, current)
+    score = _log_sum(joint)
     moved = False
     for _ in range(steps):
-        resp = prod.predict_proba(current[None])[0]                  # (K,)
+        resp = np.exp(joint - score)                                  # (K,)
         d = log_from(space, current[None, :], prod.means_)           # (K, t)
         A = np.einsum("k,kij->ij", resp, prec)
         b = np.einsum("k,kij,kj->i", resp, prec, d)
@@ -326,10 +351,11 @@ def _refine(prod, reach_model, x: Array, tau: float, steps: int) -> tuple[Array,
         except np.linalg.LinAlgError:
             break
         candidate = exp_at(space, current, delta)
-        new_score = float(prod.score_samples(candidate[None])[0])
-        if not new_score > score or not reach_model.score_samples(candidate[None])[0] > tau:
+        new_joint = _point_log_joint(prod, candidate)
+        new_score = _log_sum(new_joint)
+        if not new_score > score or not _log_sum(_point_log_joint(reach_model, candidate)) > tau:
             break
-        current, score, moved = candidate, new_score, True
+        current, joint, score, moved = candidate, new_joint, new_score, True
         if np.linalg.norm(delta) < 1e-9:
             break
     return current, moved

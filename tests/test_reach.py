@@ -143,3 +143,13 @@ def test_bad_input(models):
         reachable_grasps(reach, timed, **ok)
     with pytest.raises(ValueError, match="must be a qgmm.QGMM"):
         reachable_grasps(reach, TRGMM(SPACE, 1, random_state=0).fit(reach_X), **ok)
+
+
+def test_single_point_density_of_the_refinement_equals_score_samples(models):
+    from qgmm.reach import _log_sum, _point_log_joint
+
+    reach, grasp, reach_X = models
+    for model in (reach, grasp.transform(Q.from_rotvec([0.3, 0.1, 2.0]), [0.2, 0.1, 0.3])):
+        for x in reach_X[:5]:
+            assert _log_sum(_point_log_joint(model, x)) == pytest.approx(
+                model.score_samples(x[None])[0], abs=1e-10)

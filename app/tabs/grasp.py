@@ -7,6 +7,8 @@ fingers, one batched mesh), coloured from red (unreachable) to green (reachable)
 component's reachable probability from :func:`qgmm.reachable_grasps` against the app's current
 model. The readout gives the overall fraction and the best grasp, and the robot is drawn at the
 IK solution of the best grasp (seeded from the last solution, so it follows the drag smoothly).
+While the gizmo is dragged the best grasp is the best Monte Carlo draw (the fast path); when it
+is released, one more update refines it on the product density.
 When the data is not a robot's reachable space, the readout says so: the fraction is then
 relative to whatever the current model describes.
 """
@@ -33,6 +35,7 @@ from .base import Tab
 GRASP_K = 8
 LEVEL = 0.01
 N_SAMPLES = 1000            # Monte Carlo draws per update (live drag)
+REFINE_STEPS = 3            # product-density refinement of the best grasp, when not dragging
 UPLOAD_GRASPS = 600         # grasps sampled for an uploaded mesh
 THRESHOLD_ROWS = 5000       # data rows of the threshold rule
 START_POSITION = (0.5, 0.0, 0.1)
@@ -89,6 +92,7 @@ class GraspTab(Tab):
         self.last_seconds = float("nan")
         self._threshold: tuple[Any, float] | None = None
         self._pending = False
+        self._dragging = False
         self._gizmo = None
         self._object = None
 
@@ -160,6 +164,8 @@ class GraspTab(Tab):
                 "/grasp/gizmo", scale=0.2, line_width=2.0, opacity=0.9, depth_test=False,
                 position=tuple(self.position), wxyz=tuple(self.wxyz))
             self._gizmo.on_update(self._on_gizmo)
+            self._gizmo.on_drag_start(lambda _e: self._set_dragging(True))
+            self._gizmo.on_drag_end(lambda _e: self._set_dragging(False))
         self.update()
 
     def _on_show(self) -> None:
@@ -179,6 +185,12 @@ class GraspTab(Tab):
             self.position = np.array(handle.position, float)
             self.wxyz = np.array(handle.wxyz, float)
         self.update()
+
+    def _set_dragging(self, dragging: bool) -> None:
+        """While dragging, the fast path (no refinement); on release, one refined update."""
+        self._dragging = dragging
+        if not dragging:
+            self.update()
 
     # ------------------------------------------------------------- update
     def _threshold_for(self, model: Any, version: int) -> float:
@@ -227,7 +239,8 @@ class GraspTab(Tab):
             return
         tau = self._threshold_for(model, version)
         res = reachable_grasps(model, grasp, position, wxyz, n_samples=N_SAMPLES,
-                               threshold=tau, random_state=0, refine_steps=3)
+                               threshold=tau, random_state=0,
+                               refine_steps=0 if self._dragging else REFINE_STEPS)
         self.last = res
         self._draw(res.grasp_model, res.per_component)
         lines = [f"**Reachable grasps: {100 * res.fraction:.1f} %** "
