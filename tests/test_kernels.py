@@ -195,7 +195,8 @@ def test_recomputed_responsibilities_and_karcher_steps_equal_the_numpy_path(
     np.testing.assert_array_equal(kept.means_, fast[0].means_)
 
 
-def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth):
+def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth, monkeypatch):
+    monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_PAIRS", 0)  # small data, still threaded
     X = _pose_data(pose_truth, 9000, seed=3)  # 9 reduction blocks of 1024 samples
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
@@ -250,10 +251,8 @@ def test_scoring_equals_the_numpy_path(pose_truth, variant, covariance_type):
 
 
 def test_scoring_with_a_zero_weight_component_matches(pose_truth):
-    model = QGMM(pose_truth.space, 3)
-    model.weights_ = np.array([0.6, 0.4, 0.0])
-    model.means_, model.covariances_ = pose_truth.means_, pose_truth.covariances_
-    model.precisions_cholesky_ = pose_truth.precisions_cholesky_
+    model = QGMM.from_parameters(pose_truth.space, [0.6, 0.4, 0.0], pose_truth.means_,
+                                 pose_truth.covariances_)
     Y = _pose_data(pose_truth, 500, seed=7)
     out = {}
     for backend in ("numpy", "numba"):

@@ -67,3 +67,26 @@ def test_bad_joint_vectors_are_still_rejected(robots):
         with pytest.raises(ValueError, match="nan"):
             robots[1].fk(np.full(robots[1].n_joints, np.nan))
     assert kernels.get_backend() in ("numba", "numpy")
+
+
+def test_fk_does_not_depend_on_the_thread_count(robots, monkeypatch):
+    import numba
+
+    from qgmm.kernels import _numba_kernels
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 numba threads")
+    monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_CONFIGURATIONS", 0)
+    robot = robots[0]
+    qs = robot.random_configurations(1000, 1)
+    before = numba.get_num_threads()
+    out = []
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            with qgmm.set_backend("numba"):
+                out.append(robot.fk(qs))
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])

@@ -88,8 +88,11 @@ def test_regression_across_the_cut_locus_equals_the_numpy_path():
     assert np.rad2deg(Q.angle(mid.mean, Q.from_rotvec(np.array([0, 0, np.deg2rad(85)])))) < 1e-6
 
 
-def test_regression_does_not_depend_on_the_thread_count(pose_truth):
+def test_regression_does_not_depend_on_the_thread_count(pose_truth, monkeypatch):
+    from qgmm.kernels import _numba_kernels
+
     numba = pytest.importorskip("numba")
+    monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_QUERIES", 0)
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
     P = np.random.default_rng(4).normal(scale=0.5, size=(3000, 3))

@@ -6,10 +6,35 @@ returns the same quantities, so the callers only choose where to get them.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
+import numba
 import numpy as np
 
 from . import _codegen, call_lock
 from . import _em_numba as em
+
+#: Work below which kernels run on the calling thread only: sample-component pairs (EM,
+#: scoring), queries (regression), configurations (FK). Thread start-up and barrier waits
+#: cost more than they save on small problems, and much more on an oversubscribed machine.
+PARALLEL_MIN_PAIRS = 1 << 18
+PARALLEL_MIN_QUERIES = 1024
+PARALLEL_MIN_CONFIGURATIONS = 16384
+
+
+@contextmanager
+def _threads(parallel: bool):
+    """Hold ``call_lock``; run on one thread unless ``parallel``."""
+    with call_lock:
+        before = numba.get_num_threads()
+        if parallel or before == 1:
+            yield
+            return
+        numba.set_num_threads(1)
+        try:
+            yield
+        finally:
+            numba.set_num_threads(before)
 
 
 class _Layout:
@@ -82,20 +107,25 @@ def _prec3(prec: np.ndarray, covariance_type: str) -> np.ndarray:
         full = np.zeros((K, D, D))
         full[:, np.arange(D), np.arange(D)] = prec
         return full
-    return np.ascontiguousarray(prec, dtype=np.float64)
+    return prec
 
 
 def _estep_args(estep):
     """(means, prec (K, D, D), diag, log_det, log_pi) of a ``qgmm.mixture._EStep``."""
     diag = estep.covariance_type == "diag"
-    return (np.ascontiguousarray(estep.charts.means, dtype=np.float64),
-            _prec3(estep.prec, estep.covariance_type), diag,
-            np.ascontiguousarray(estep.log_det, dtype=np.float64),
-            np.ascontiguousarray(estep.log_pi, dtype=np.float64))
+    return (_small(estep.charts.means), _small(_prec3(estep.prec, estep.covariance_type)), diag,
+            _small(estep.log_det), _small(estep.log_pi))
 
 
 def _rows(X) -> np.ndarray:
-    return np.ascontiguousarray(X, dtype=np.float64)
+    """C-contiguous writeable float64 (numba compiles read-only arrays as another type)."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    return X if X.flags.writeable else X.copy()
+
+
+def _small(a) -> np.ndarray:
+    """A fresh C-contiguous float64 copy of a (small, often read-only) parameter array."""
+    return np.array(a, dtype=np.float64, order="C")
 
 
 # ------------------------------------------------------------------- EM
@@ -111,7 +141,7 @@ def em_first_pass(space, estep, X, weights, stats, store: bool):
     resp = np.empty((K, N)) if store else np.empty((1, 1))
     log_norm = np.empty(N)
     gen = lay.specialised(diag, X.shape[0] * means.shape[0])
-    with call_lock:
+    with _threads(X.shape[0] * means.shape[0] >= PARALLEL_MIN_PAIRS):
         if gen is not None:
             ll, moments = gen.first_pass(X, _rows(weights), means, prec, log_det, log_pi, store,
                                          resp, log_norm)
@@ -140,12 +170,12 @@ def em_second_moments(space, X, weights, new_means, covariance_type, stored, est
     use_stored = stored is not None
     resp = stored if use_stored else np.empty((1, 1))
     gen = lay.specialised(diag, X.shape[0] * means.shape[0])
-    with call_lock:
+    with _threads(X.shape[0] * means.shape[0] >= PARALLEL_MIN_PAIRS):
         if gen is not None:
-            packed = gen.second_pass(X, _rows(weights), _rows(new_means), use_stored, resp,
+            packed = gen.second_pass(X, _rows(weights), _small(new_means), use_stored, resp,
                                      means, prec, log_det, log_pi)
         else:
-            packed = em.em_second_pass(X, _rows(weights), _rows(new_means), diag, *lay.args(),
+            packed = em.em_second_pass(X, _rows(weights), _small(new_means), diag, *lay.args(),
                                        use_stored, resp, means, prec, log_det, log_pi)
     if diag:
         return packed
@@ -166,7 +196,7 @@ def _score(space, estep, X, mode: int):
     out_kn = np.empty((K, N)) if mode != 2 else np.empty((1, 1))
     out_n = np.empty(N) if mode != 0 else np.empty(1)
     gen = lay.specialised(diag, X.shape[0] * means.shape[0])
-    with call_lock:
+    with _threads(X.shape[0] * means.shape[0] >= PARALLEL_MIN_PAIRS):
         if gen is not None:
             gen.score(X, means, prec, log_det, log_pi, mode, out_kn, out_n)
         else:
@@ -240,7 +270,7 @@ def _pack_conditioner(c):
     if found is not None and found[0] is c:
         return found[1]
     as_int = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
-    f64 = lambda v: np.ascontiguousarray(v, dtype=np.float64)  # noqa: E731
+    f64 = _small
     ins = [(q, a, t, 4 if q else d) for q, a, t, d, _ in c.charts_in.blocks]
     outs = [(b.is_quat, b.a, b.t, b.d) for b in c.blocks]
     means_out = np.concatenate([b.base[:, :, 0] for b in c.blocks], axis=1)  # W(mu) e_0 = mu
@@ -266,7 +296,7 @@ def regress_chunk(c, X, want_cov: bool):
     if M <= FEW_QUERIES:
         rg.regress_few(X, *packed, want_cov, mean, cov, resp, log_density)
     else:
-        with call_lock:
+        with _threads(M >= PARALLEL_MIN_QUERIES):
             rg.regress_batch(X, *packed, want_cov, mean, cov, resp, log_density)
     return mean, (cov if want_cov else None), resp, log_density
 
@@ -275,10 +305,7 @@ def _warm_regression(space, X) -> None:
     from ..mixture import QGMM
     from ..regression import _conditioner
 
-    model = QGMM(space, 2)
-    model.weights_ = np.array([0.5, 0.5])
-    model.means_ = X[:2].copy()
-    model.covariances_ = np.broadcast_to(np.eye(6), (2, 6, 6)).copy()
+    model = QGMM.from_parameters(space, [0.5, 0.5], X[:2], np.broadcast_to(np.eye(6), (2, 6, 6)))
     cond = _conditioner(model, ("position",), ("orientation",))
     for rows in (X[:1], X[:FEW_QUERIES + 1]):
         for want_cov in (True, False):
@@ -326,6 +353,6 @@ def fk(chain, q, pos=None, rot=None):
     if N <= FEW_CONFIGURATIONS:
         finite = fkn.fk_few(q, ints, floats, pos, rot)
     else:
-        with call_lock:
+        with _threads(N >= PARALLEL_MIN_CONFIGURATIONS):
             finite = fkn.fk_batch(q, ints, floats, pos, rot)
     return pos, rot, bool(finite)
