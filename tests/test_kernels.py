@@ -272,3 +272,19 @@ def test_vectorisable_atan_and_exp_are_accurate():
     x = -np.concatenate([np.linspace(0, 700, 20001), np.logspace(-300, 2.8, 2001)])
     np.testing.assert_allclose([exp_nonpos(v) for v in x], np.exp(x), rtol=8e-16, atol=0)
     assert exp_nonpos(-np.inf) == 0.0 and exp_nonpos(-800.0) == 0.0 and exp_nonpos(0.0) == 1.0
+
+
+def test_warm_up_in_a_background_thread_while_fitting(pose_truth):
+    import threading
+
+    X = _pose_data(pose_truth, 800, seed=8)
+    seconds = []
+    thread = threading.Thread(target=lambda: seconds.append(kernels.warm_up()))
+    thread.start()
+    with qgmm.set_backend("numba"):
+        fast = QGMM(pose_truth.space, 2, random_state=0, max_iter=5).fit(X)
+    thread.join(600)
+    assert not thread.is_alive() and seconds and seconds[0] >= 0.0
+    with qgmm.set_backend("numpy"):
+        ref = QGMM(pose_truth.space, 2, random_state=0, max_iter=5).fit(X)
+    np.testing.assert_allclose(fast.means_, ref.means_, rtol=0, atol=TOL)
