@@ -206,6 +206,15 @@ def section_app(rows, repeats, thread_counts):
             f, n = res["numba"], res["numpy"]
             _row(rows, "app default fit (K=8, 10 000 reachable samples)", t, f.median,
                  "numpy path", n.median, "< 0.3 s", f.median < 0.3, max(f.load, n.load))
+            if t == 1:  # on a shared machine the process CPU time is the steadier figure
+                cpu = {}
+                for backend in ("numba", "numpy"):
+                    with qgmm.set_backend(backend):
+                        c0 = time.process_time()
+                        FitSettings().make_model(POSE).fit(X)
+                        cpu[backend] = time.process_time() - c0
+                _row(rows, "app default fit, process CPU time", t, cpu["numba"], "numpy path",
+                     cpu["numpy"], "< 0.3 s", cpu["numba"] < 0.3)
 
 
 def section_compile(rows):

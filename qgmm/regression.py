@@ -178,8 +178,9 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
                        names=in_names, what="inputs")
     cond = _conditioner(model, in_names, out_names)
-    parts = [_regress_chunk(cond, X[s:s + QUERY_CHUNK], covariance)
-             for s in range(0, X.shape[0], QUERY_CHUNK)]
+    step = QUERY_CHUNK if kernels.compiled() is None else max(X.shape[0], 1)  # numba: no temps
+    parts = [_regress_chunk(cond, X[s:s + step], covariance)
+             for s in range(0, X.shape[0], step)]
     if len(parts) == 1:
         mean, cov, resp, logd = parts[0]
     else:

@@ -33,6 +33,28 @@ def _rotvec(rw, rx, ry, rz, out, t):
     out[t + 2] = rz * s
 
 
+#: Power steps on S^8 tried after the first four when the residual is still above 1e-12
+#: (the numpy path goes to eigh at once; both are eigenvectors to that residual).
+EXTRA_POWER_STEPS = 32
+
+
+@njit(**_SERIAL)
+def _residual(S, v, tmp):
+    """``|S v - (vᵀ S v) v|²`` for a unit ``v``."""
+    vsv = 0.0
+    for i in range(4):
+        s = 0.0
+        for j in range(4):
+            s += S[i, j] * v[j]
+        tmp[i] = s
+        vsv += v[i] * s
+    res = 0.0
+    for i in range(4):
+        r = tmp[i] - vsv * v[i]
+        res += r * r
+    return res
+
+
 @njit(**_SERIAL)
 def _markley(S, v, P, Q, tmp):
     """Top eigenvector of the 4x4 scatter ``S`` from the start ``v`` (in place), canonical."""
@@ -58,18 +80,20 @@ def _markley(S, v, P, Q, tmp):
         norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
         for i in range(4):
             v[i] = tmp[i] / norm
-    vsv = 0.0
-    for i in range(4):
-        s = 0.0
-        for j in range(4):
-            s += S[i, j] * v[j]
-        tmp[i] = s
-        vsv += v[i] * s
-    res = 0.0
-    for i in range(4):
-        r = tmp[i] - vsv * v[i]
-        res += r * r
-    if not math.sqrt(res) <= 1e-12:  # nearly equal top eigenvalues (or NaN): eigh
+    res = _residual(S, v, tmp)
+    for _ in range(EXTRA_POWER_STEPS):  # close top eigenvalues: more steps before eigh
+        if res <= 1e-24:
+            break
+        for i in range(4):
+            s = 0.0
+            for j in range(4):
+                s += P[i, j] * v[j]
+            tmp[i] = s
+        norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
+        for i in range(4):
+            v[i] = tmp[i] / norm
+        res = _residual(S, v, tmp)
+    if not res <= 1e-24:  # |S v - (vᵀ S v) v| > 1e-12 still (or NaN): eigh
         _, vectors = np.linalg.eigh(S)
         for i in range(4):
             v[i] = vectors[i, 3]
