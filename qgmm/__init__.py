@@ -16,6 +16,8 @@ from .gaussian import RegularizationWarning
 from .io import load
 from .kernels import set_backend
 from .mixture import QGMM, ConvergenceWarning, DegenerateComponentWarning, FitProgress
+from .product import product
+from .reach import reachable_grasps
 from .regression import Regression
 from .space import Space
 
@@ -23,12 +25,14 @@ __all__ = [
     "Space",
     "QGMM",
     "load",
+    "product",
     "Regression",
     "FitProgress",
     "ConvergenceWarning",
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "reachable_grasps",
     "set_backend",
 ]
 __version__ = "0.1.0"

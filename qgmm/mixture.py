@@ -243,6 +243,10 @@ class QGMM:
             raise ValueError("this QGMM is not fitted yet: call fit(X) first")
 
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
+        if type(X).__name__ == "DataFrame":  # pandas: columns by name (qgmm.data.frames)
+            from .data.frames import samples_from_dataframe
+
+            X = samples_from_dataframe(X, self.space)
         return self.space.validate(X, what=what)
 
     # --------------------------------------------------- fitted parameters
@@ -295,10 +299,10 @@ class QGMM:
         ``means_`` raises instead of leaving derived state stale.
         """
         arrays = [np.array(a, dtype=np.float64) for a in (weights, means, covariances)]
+        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading:
+        # keep the covariance the densities use, so sample, save and load agree with it.
+        arrays[2] = gaussian.regularized_covariances(arrays[2], self.covariance_type, stacklevel=4)
         arrays.append(gaussian.precision_cholesky(arrays[2], self.covariance_type))
-        # A singular covariance (reg_covar=0 on identical rows) gets diagonal loading in
-        # its precision: keep the covariance the densities use, so sample/save/load agree.
-        arrays[2] = gaussian.consistent_covariances(arrays[2], arrays[3], self.covariance_type)
         for a in arrays:
             a.flags.writeable = False
         # one assignment: a reader in another thread sees the old or the new set, never a mix
@@ -654,7 +658,8 @@ class QGMM:
         """(Weighted) mean log density of the samples."""
         values = self.score_samples(X)
         w = _check_sample_weight(sample_weight, values.shape[0])
-        return float(w @ values / w.sum())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(w @ values / w.sum()), "score")
 
     def predict_proba(self, X: ArrayLike | Mapping[str, ArrayLike]) -> Array:
         """Posterior probability of each component for each sample, ``(N, K)``."""
@@ -675,12 +680,15 @@ class QGMM:
     def bic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Bayesian information criterion ``-2 log L + p log N`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + self.n_parameters() * np.log(values.shape[0]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + self.n_parameters()
+                                       * np.log(values.shape[0])), "bic")
 
     def aic(self, X: ArrayLike | Mapping[str, ArrayLike]) -> float:
         """Akaike information criterion ``-2 log L + 2 p`` (lower is better)."""
         values = self.score_samples(X)
-        return float(-2.0 * values.sum() + 2.0 * self.n_parameters())
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _finite_total(float(-2.0 * values.sum() + 2.0 * self.n_parameters()), "aic")
 
     # ------------------------------------------------------------- sampling
     def sample(self, n_samples: int = 1, random_state: int | np.random.Generator | None = None
@@ -931,6 +939,13 @@ def _check_int(name: str, value, minimum: int) -> None:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
 
+def _finite_total(value: float, what: str) -> float:
+    if not np.isfinite(value):
+        raise ValueError(f"{what}: the total log-likelihood of X overflows float64 (samples "
+                         "astronomically far from every component)")
+    return value
+
+
 def _check_number(name: str, value) -> None:
     """A finite, non-negative real scalar (not a bool, string or array)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(
@@ -952,6 +967,8 @@ def _check_random_state(name: str, value) -> None:
 
 
 def _float_array(name: str, value) -> Array:
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name} must be real numbers, got complex values")
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):

@@ -112,7 +112,8 @@ class Robot:
         self.source = str(source)
         #: mesh files named in the URDF that were not found (as written in the file)
         self.missing_meshes: list[str] = list(missing_meshes)
-        #: mesh files that were found but could not be read
+        #: mesh files that were found but that trimesh could not read (an error; a
+        #: file that trimesh reads as empty is not detected)
         self.unreadable_meshes: list[str] = list(unreadable_meshes)
         robot = urdf.robot
         self.name = str(robot.name or Path(self.source).stem)
@@ -436,10 +437,11 @@ class Robot:
             return np.array(p), np.array(r)
         N = q.shape[0]
         pos, rot = np.empty((N, 3)), np.empty((N, 4))
-        for start in range(0, N, chunk):
-            R, t = _evaluate(chain, q[start:start + chunk])
-            pos[start:start + chunk] = t.T
-            rot[start:start + chunk] = _soa_to_quaternions(R)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: checked below
+            for start in range(0, N, chunk):
+                R, t = _evaluate(chain, q[start:start + chunk])
+                pos[start:start + chunk] = t.T
+                rot[start:start + chunk] = _soa_to_quaternions(R)
         if not (np.isfinite(pos).all() and np.isfinite(rot).all()):
             raise ValueError(_overflow(self.joint_names, q))
         return pos, rot
@@ -448,7 +450,8 @@ class Robot:
         """Homogeneous transforms ``(N, 4, 4)`` (or ``(4, 4)`` for one vector) of ``link``."""
         link = self.default_link if link is None else _check_link_name(link)
         q, single = self._check_q(q)
-        R, t = _evaluate(self._chain(link), q)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: checked below
+            R, t = _evaluate(self._chain(link), q)
         if not (np.isfinite(R).all() and np.isfinite(t).all()):
             raise ValueError(_overflow(self.joint_names, q))
         T = np.zeros((q.shape[0], 4, 4))
@@ -460,6 +463,8 @@ class Robot:
         """``{link: (positions, quaternions)}`` for several links (default: all connected ones)."""
         if links is None:
             links = [n for n in self.link_names if self._connected(n)]
+        elif isinstance(links, str) or not all(isinstance(n, str) for n in links):
+            raise ValueError(f"links must be a list of link names, got {links!r}")
         return {n: self.fk(q, n) for n in links}
 
     def _connected(self, link: str) -> bool:
@@ -468,6 +473,39 @@ class Robot:
         except ValueError:
             return False
         return True
+
+    def skeleton(self, q: ArrayLike | None = None) -> tuple[Array, Array]:
+        """A stick drawing of the robot at one joint vector (for links without meshes).
+
+        Parameters
+        ----------
+        q : ``(n_joints,)`` joint vector (default: zeros clipped into the limits).
+
+        Returns
+        -------
+        joint_positions : (J, 3) the origin of every joint connected to the
+            root link (the frame of its child link), in the order of the URDF.
+        segments : (S, 2, 3) a segment from each such joint's parent-link
+            origin to its child-link origin, for the joints whose origin is
+            offset from their parent's (draw a cylinder per segment and a
+            sphere per joint). Root-link frame, URDF units (metres).
+        """
+        if q is None:
+            q = np.clip(np.zeros(self.n_joints), *self.joint_limits.T)
+        q, single = self._check_q(q)
+        if not single:
+            raise ValueError(f"q: skeleton takes one joint vector ({self.n_joints},), got "
+                             f"{q.shape}")
+        joints = [j for j in self.urdf.robot.joints if self._connected(j.child)]
+        origin = {self.root_link: np.zeros(3)}
+        for j in joints:
+            for link in (j.parent, j.child):
+                if link not in origin:
+                    origin[link] = self.fk(q[0], link)[0]
+        points = np.array([origin[j.child] for j in joints]).reshape(-1, 3)
+        segs = [(origin[j.parent], origin[j.child]) for j in joints
+                if np.linalg.norm(origin[j.child] - origin[j.parent]) > 1e-12]
+        return points, np.array(segs).reshape(-1, 2, 3)
 
     # ----------------------------------------------------------- sampling
     def random_configurations(self, n: int, rng: int | np.random.Generator | None = None
@@ -510,7 +548,7 @@ class Robot:
                 or chunk_size < 1:
             raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
         n = int(n)
-        link = self.default_link if link is None else link
+        link = self.default_link if link is None else _check_link_name(link)
         chain = self._chain(link)
         rng = _check_rng(rng, "rng")
         lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
@@ -534,11 +572,9 @@ class Robot:
             if callback is not None and callback(done, n) is True and done < n:
                 joints, pos, rot = joints[:done].copy(), pos[:done].copy(), rot[:done].copy()
                 break
-        data = PoseData.__new__(PoseData)
-        data.positions, data.quaternions, data.joints = pos, rot, joints
-        data.time = data.demo = None
-        data.name = f"{self.name} reachable {link}"
-        return data
+        name = f"{self.name} reachable {link}"
+        return PoseData.create(positions=pos, quaternions=rot, joints=joints, name=name,
+                               source=name, copy=False)
 
 
     # ---------------------------------------------------- inverse kinematics
@@ -938,6 +974,7 @@ def _load_with_meshes(yourdfpy, robot, handler, files: list[str], missing: list[
                              filename_handler=without_bad), unreadable
     finally:
         logger.setLevel(level)
+
 
 
 # what trimesh's loaders raise for damaged or unsupported mesh files (external data)
