@@ -22,23 +22,10 @@ SKELETON_RGB = (70, 75, 90)
 
 
 def skeleton(robot: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(joint positions (J, 3), segments (S, 2, 3))`` in metres at joint vector ``q``:
-    ``Robot.skeleton`` when the library has it, else from the link origins (a segment from
-    each link's parent link to it)."""
-    own = getattr(robot, "skeleton", None)
-    if own is not None:
-        joints, segments = own(q)
-        return np.asarray(joints, float).reshape(-1, 3), np.asarray(segments, float)
-    poses = robot.link_poses(np.asarray(q, float))
-    origin = {name: np.asarray(p, float).reshape(3) for name, (p, _) in poses.items()}
-    segments = []
-    for joint in robot.urdf.robot.joints:
-        if joint.parent in origin and joint.child in origin:
-            a, b = origin[joint.parent], origin[joint.child]
-            if np.linalg.norm(b - a) > 1e-6:
-                segments.append((a, b))
-    joints = np.array(list(origin.values())).reshape(-1, 3)
-    return joints, np.array(segments).reshape(-1, 2, 3)
+    """``(joint positions (J, 3), segments (S, 2, 3))`` in metres at joint vector ``q``
+    (``qgmm.robot.Robot.skeleton``: a sphere per joint, a cylinder per offset link)."""
+    joints, segments = robot.skeleton(q)
+    return np.asarray(joints, float).reshape(-1, 3), np.asarray(segments, float).reshape(-1, 2, 3)
 
 
 class RobotView:

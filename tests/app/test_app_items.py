@@ -33,7 +33,7 @@ def test_urdf_with_package_meshes_draws_a_skeleton_and_says_which_are_missing(ru
     links = scene.get_handle_by_name("/robot/links")
     joints = scene.get_handle_by_name("/robot/joints")
     assert links is not None and len(links.batched_positions) == 2  # base->arm, arm->tool
-    assert joints is not None and len(joints.batched_positions) == 3
+    assert joints is not None and len(joints.batched_positions) == 2  # a sphere per joint
     text = app.tab(DataTab).meshes.content
     assert "mesh file(s) not found" in text and "package://tinybot/meshes/box.stl" in text
     # moving a joint moves the skeleton and (driving the query) the query pose
