@@ -271,8 +271,15 @@ def chart_jacobian_inverse(u: Array) -> Array:
     safe = np.where(small, 1.0, theta)
     c = np.where(small, 1.0 / 12.0 + theta2 / 720.0,
                  1.0 / safe**2 - 0.5 / (safe * np.tan(0.5 * safe)))
-    skew = _skew(u)
-    return np.eye(3) - 0.5 * skew + c[..., None, None] * (skew @ skew)
+    # [u]ₓ² = u uᵀ - θ² I, so the matrix is (1 - c θ²) I - [u]ₓ / 2 + c u uᵀ
+    out = (c[..., None] * u)[..., :, None] * u[..., None, :]
+    diag = 1.0 - c * theta2
+    h = 0.5 * u
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # [u]ₓ[i, j] = -u_k for cyclic (i, j, k)
+        out[..., i, i] += diag
+        out[..., i, j] += h[..., k]
+        out[..., j, i] -= h[..., k]
+    return out
 
 
 def _skew(u: Array) -> Array:

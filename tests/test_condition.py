@@ -7,7 +7,7 @@ from known_models import make_model, random_spd
 
 from qgmm import QGMM, Space
 from qgmm import quaternion as Q
-from qgmm.regression import chart_jacobian
+from qgmm.regression import chart_jacobian, chart_jacobian_inverse
 
 
 def euclidean_model(seed=0, K=4):
@@ -148,6 +148,8 @@ def test_chart_jacobian_is_the_differential_of_the_chart_change():
                                     - Q.log_map(y, Q.exp_map(mu, u - eps * e))) / (2 * eps)
                                    for e in np.eye(3)])
         np.testing.assert_allclose(chart_jacobian(u), numeric, atol=1e-8)
+        np.testing.assert_allclose(chart_jacobian_inverse(u) @ chart_jacobian(u), np.eye(3),
+                                   atol=1e-13)
 
 
 def test_time_and_diag_models_and_errors(pose_truth):
