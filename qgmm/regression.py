@@ -180,8 +180,9 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
                        names=in_names, what="inputs")
     cond = _conditioner(model, in_names, out_names)
-    parts = [_regress_chunk(cond, X[s:s + QUERY_CHUNK], covariance)
-             for s in range(0, X.shape[0], QUERY_CHUNK)]
+    step = QUERY_CHUNK if kernels.compiled() is None else max(X.shape[0], 1)  # numba: no temps
+    parts = [_regress_chunk(cond, X[s:s + step], covariance)
+             for s in range(0, X.shape[0], step)]
     if len(parts) == 1:
         mean, cov, resp, logd = parts[0]
     else:
@@ -293,7 +294,14 @@ def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
     """One batch of queries ``X (M, a_in)``; all intermediates are component-major."""
     fused = kernels.compiled()
     if fused is not None:
-        return fused.regress_chunk(c, X, want_cov)
+        try:
+            out = fused.regress_chunk(c, X, want_cov)
+        except np.linalg.LinAlgError:  # NaN from an overflow inside the kernel
+            out = None
+        # Queries so far away that the kernel overflows: the numpy path below floors
+        # their densities (gaussian.log_density_stack) and checks its result.
+        if out is not None and all(a is None or np.all(np.isfinite(a)) for a in out):
+            return out
     Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, M)
     h = gaussian.log_density_stack(Z, c.prec_in, "full", c.log_det_in)
     h += c.log_pi[:, None]
@@ -385,6 +393,9 @@ def _transport_into(rel: Array, out: Array) -> None:
     aw = np.abs(w)
     f = 1.0 / (1.0 + aw)
     sign = np.copysign(1.0, w)
+    if np.any(w == 0.0):  # a half turn: the sign rule of tangent.rotvec_into
+        lead = np.where(rel[1] != 0.0, rel[1], np.where(rel[2] != 0.0, rel[2], rel[3]))
+        sign = np.where(w == 0.0, np.copysign(1.0, lead), sign)
     u = [rel[i + 1] * sign for i in range(3)]
     fu = [ui * f for ui in u]
     for i in range(3):
