@@ -27,10 +27,33 @@ QUERY_BLOCK = 64
 def _rotvec(rw, rx, ry, rz, out, t):
     """``2 log(sign(w) r)`` into ``out[t:t+3]`` (atan(|v|/|w|) form of ``rotvec_into``)."""
     vn = math.sqrt(rx * rx + ry * ry + rz * rz)
-    s = math.copysign(2.0 * math.atan(vn / abs(rw)) / max(vn, 1e-300), rw)
+    sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))  # w = ±0
+    s = math.copysign(2.0 * math.atan(vn / abs(rw)) / max(vn, 1e-300), sw)
     out[t] = rx * s
     out[t + 1] = ry * s
     out[t + 2] = rz * s
+
+
+#: Power steps on S^8 tried after the first four when the residual is still above 1e-12
+#: (the numpy path goes to eigh at once; both are eigenvectors to that residual).
+EXTRA_POWER_STEPS = 32
+
+
+@njit(**_SERIAL)
+def _residual(S, v, tmp):
+    """``|S v - (vᵀ S v) v|²`` for a unit ``v``."""
+    vsv = 0.0
+    for i in range(4):
+        s = 0.0
+        for j in range(4):
+            s += S[i, j] * v[j]
+        tmp[i] = s
+        vsv += v[i] * s
+    res = 0.0
+    for i in range(4):
+        r = tmp[i] - vsv * v[i]
+        res += r * r
+    return res
 
 
 @njit(**_SERIAL)
@@ -58,18 +81,20 @@ def _markley(S, v, P, Q, tmp):
         norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
         for i in range(4):
             v[i] = tmp[i] / norm
-    vsv = 0.0
-    for i in range(4):
-        s = 0.0
-        for j in range(4):
-            s += S[i, j] * v[j]
-        tmp[i] = s
-        vsv += v[i] * s
-    res = 0.0
-    for i in range(4):
-        r = tmp[i] - vsv * v[i]
-        res += r * r
-    if not math.sqrt(res) <= 1e-12:  # nearly equal top eigenvalues (or NaN): eigh
+    res = _residual(S, v, tmp)
+    for _ in range(EXTRA_POWER_STEPS):  # close top eigenvalues: more steps before eigh
+        if res <= 1e-24:
+            break
+        for i in range(4):
+            s = 0.0
+            for j in range(4):
+                s += P[i, j] * v[j]
+            tmp[i] = s
+        norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
+        for i in range(4):
+            v[i] = tmp[i] / norm
+        res = _residual(S, v, tmp)
+    if not res <= 1e-24:  # |S v - (vᵀ S v) v| > 1e-12 still (or NaN): eigh
         _, vectors = np.linalg.eigh(S)
         for i in range(4):
             v[i] = vectors[i, 3]
@@ -207,7 +232,8 @@ def _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_de
                 _rotvec(rw, rx, ry, rz, d, t)
                 aw = abs(rw)
                 f = 1.0 / (1.0 + aw)
-                sg = math.copysign(1.0, rw)
+                sg = math.copysign(1.0, rw if rw != 0.0 else (
+                    rx if rx != 0.0 else (ry if ry != 0.0 else rz)))
                 u0, u1, u2 = rx * sg, ry * sg, rz * sg
                 # |w| I + u uᵀ / (1 + |w|) - [u]x
                 A[t, t] = u0 * (u0 * f) + aw

@@ -2,9 +2,8 @@
 
 Each reproduces the reported input and asserts the promised outcome through the
 harness (a clean ValueError/OSError naming the file or argument, or finite output).
-Classes owned by the pose-file (qgmm/data.py) and URDF (qgmm/robot.py) work are
-marked ``xfail(strict=True)`` while their fixes are pending: a strict xfail turns
-into a failure the moment the fix lands, which is the cue to drop the mark.
+The pose-file (qgmm/data) and URDF (qgmm/robot.py) classes were fixed in those
+modules; their tests are here with the others.
 """
 
 from __future__ import annotations
@@ -51,14 +50,6 @@ def _write_doc(tmp_path, doc, name="m.json"):
     path = tmp_path / name
     path.write_text(json.dumps(doc), encoding="utf-8")
     return path
-
-
-def pending_data(reason):
-    return pytest.mark.xfail(strict=True, reason=f"pending data.py fix (issue 13): {reason}")
-
-
-def pending_robot(reason):
-    return pytest.mark.xfail(strict=True, reason=f"pending robot.py fix (issue 13): {reason}")
 
 
 # ----------------------------------------------------------------- model files (io.py)
@@ -257,10 +248,12 @@ def test_marginal_of_non_name_is_clean_error(model):
     assert classify(lambda: model.marginal(5), ["names"]) == "error"
 
 
-@pytest.mark.parametrize("output", [None, 5, [None], ["position", 3]])
+@pytest.mark.parametrize("output", [5, [None], ["position", 3], 2.5, {"orientation": 1}])
 def test_regress_output_argument_checks(model, output):
     assert classify(lambda: model.regress({"position": [0.0, 0.0, 0.0]}, output),
                     ["output"]) == "error"
+    # None means every variable that is not an input
+    assert classify(lambda: model.regress({"position": [0.0, 0.0, 0.0]}, None)) == "accepted"
 
 
 def test_regress_far_query_is_finite_or_clean_error(model):
@@ -271,7 +264,6 @@ def test_regress_far_query_is_finite_or_clean_error(model):
 
 
 # ------------------------------------------------------------------ pose files (data.py)
-@pending_data("damaged NPZ files leak zlib.error and friends from data._load_npz")
 def test_damaged_npz_is_clean_error(tmp_path):
     path = tmp_path / "p.npz"
     save_poses(path, PoseData(positions=np.zeros((200, 3)) + np.arange(200)[:, None]))
@@ -285,21 +277,18 @@ def test_damaged_npz_is_clean_error(tmp_path):
     assert classify(lambda: load_poses(path), [path.name]) == "error"
 
 
-@pending_data("a 0-row NPZ loads as an empty PoseData")
 def test_zero_row_npz_is_clean_error(tmp_path):
     path = tmp_path / "empty.npz"
     np.savez(path, positions=np.zeros((0, 3)), quaternions=np.zeros((0, 4)))
     assert classify(lambda: load_poses(path), [path.name]) == "error"
 
 
-@pending_data("a CSV cell longer than 131072 characters raises _csv.Error")
 def test_csv_long_cell_is_clean_error(tmp_path):
     path = tmp_path / "long.csv"
     path.write_text("x,y,z\n1,2,3\n" + "x" * 200_000 + ",2,3\n")
     classify(lambda: load_poses(path), [path.name])
 
 
-@pending_data("quaternion components above 1e154 overflow in data._unit_canonical")
 def test_pose_quaternion_overflow(tmp_path):
     path = tmp_path / "big.csv"
     path.write_text("qw,qx,qy,qz\n1e300,1e300,0,0\n1,0,0,0\n")
@@ -307,19 +296,16 @@ def test_pose_quaternion_overflow(tmp_path):
     np.testing.assert_allclose(data.quaternions[0], [2**-0.5, 2**-0.5, 0, 0], atol=1e-15)
 
 
-@pending_data("load_poses(None) leaks TypeError")
 def test_load_poses_none_is_clean_error():
     assert classify(lambda: load_poses(None), ["path"]) == "error"
 
 
-@pending_data("subset([10**9]) / subset([]) leak IndexError / accept empty data")
 def test_subset_argument_checks():
     data = PoseData(positions=np.zeros((5, 3)))
     assert classify(lambda: data.subset([10**9]), ["index", "subset"]) == "error"
-    assert classify(lambda: data.subset([]), ["index", "subset", "empty"]) == "error"
+    assert classify(lambda: data.subset([]), ["index", "subset", "empty", "no rows"]) == "error"
 
 
-@pending_data("from_array(X, None) leaks AttributeError")
 def test_from_array_none_space_is_clean_error():
     assert classify(lambda: PoseData.from_array(np.zeros((3, 3)), None), ["space"]) == "error"
 
@@ -341,17 +327,13 @@ def _fk_all(path):
     return robot.fk(robot.random_configurations(5, rng=0)), robot.sample_reachable(5, rng=0)
 
 
-@pending_robot("a joint cycle that avoids the root hangs in Robot._path")
 def test_urdf_joint_cycle_does_not_hang(tmp_path, panda_text):
     text = panda_text.replace('<child link="panda_link1"/>', '<child link="panda_link0"/>', 1)
     path = _urdf(tmp_path, text)
     assert classify(lambda: _fk_all(path), [path.name], timeout=3) == "error"
 
 
-@pytest.mark.parametrize("attr", [
-    pytest.param('xyz="nan 0 0.333"', marks=pending_robot("NaN in a URDF <origin> gives NaN FK")),
-    'xyz="0 0 inf"',
-    pytest.param('rpy="nan 0 0"', marks=pending_robot("NaN in a URDF <origin> gives NaN FK"))])
+@pytest.mark.parametrize("attr", ['xyz="nan 0 0.333"', 'xyz="0 0 inf"', 'rpy="nan 0 0"'])
 def test_urdf_non_finite_origin(tmp_path, panda_text, attr):
     key = attr.split("=")[0]
     text = panda_text.replace(f'{key}="0 0 0.333"' if key == "xyz" else 'rpy="0 0 0"/>\n    '
@@ -360,26 +342,18 @@ def test_urdf_non_finite_origin(tmp_path, panda_text, attr):
     classify(lambda: _fk_all(path), [path.name])
 
 
-@pytest.mark.parametrize("axis", [
-    "1e308 1e308 0",
-    pytest.param("1 0 0 0", marks=pending_robot('<axis xyz="1 0 0 0"/> gives numpy\'s cross '
-                                                'product error')),
-    "0 0 0", "nan 0 1"])
+@pytest.mark.parametrize("axis", ["1e308 1e308 0", "1 0 0 0", "0 0 0", "nan 0 1"])
 def test_urdf_bad_axis(tmp_path, panda_text, axis):
     path = _urdf(tmp_path, panda_text.replace('<axis xyz="0 0 1"/>', f'<axis xyz="{axis}"/>', 1))
     classify(lambda: _fk_all(path), [path.name])
 
 
-@pytest.mark.parametrize("limits", [
-    pytest.param('lower="-1e308" upper="1e308"',
-                 marks=pending_robot("limits of ±1e308 load and sample_reachable overflows")),
-    'lower="nan" upper="1"'])
+@pytest.mark.parametrize("limits", ['lower="-1e308" upper="1e308"', 'lower="nan" upper="1"'])
 def test_urdf_huge_or_nan_limits(tmp_path, panda_text, limits):
     path = _urdf(tmp_path, panda_text.replace('lower="-2.8973" upper="2.8973"', limits, 1))
     classify(lambda: _fk_all(path), [path.name])
 
 
-@pending_robot("a revolute joint renamed to a later fixed joint's name gives KeyError")
 def test_urdf_duplicate_joint_name_is_clean_error(tmp_path, panda_text):
     path = _urdf(tmp_path, panda_text.replace('name="panda_joint1"', 'name="panda_joint8"', 1))
     assert classify(lambda: _fk_all(path), [path.name]) == "error"
@@ -390,12 +364,10 @@ def test_urdf_unknown_joint_type_names_the_joint(tmp_path, panda_text):
     assert classify(lambda: _fk_all(path), [path.name]) == "error"
 
 
-@pending_robot("Robot.from_urdf(None) leaks TypeError")
 def test_robot_from_urdf_none_is_clean_error():
     assert classify(lambda: Robot.from_urdf(None), ["path", "URDF", "urdf"]) == "error"
 
 
-@pending_robot('fk(chunk_size="a") leaks TypeError')
 def test_fk_chunk_size_checked():
     robot = Robot.from_urdf(default_robot(), load_meshes=False)
     q = robot.random_configurations(3, rng=0)
