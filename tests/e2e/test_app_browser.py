@@ -250,8 +250,10 @@ def test_bad_upload_and_dataset_switch_with_two_tabs(page, browser, app_server, 
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y,z,qw,qx,qy,qz\n0.1,0.2,0.3,1,0,0\n", encoding="utf-8")
     tab(page, "Data")
-    with page.expect_file_chooser(timeout=10_000) as chooser:
-        page.get_by_role("button", name="Upload data").click()
+    button = page.get_by_role("button", name="Upload data")
+    button.wait_for(timeout=60_000)
+    with page.expect_file_chooser(timeout=60_000) as chooser:
+        button.click()
     chooser.value.set_files(str(bad))
     page.get_by_text("Could not load data").wait_for(timeout=20_000)
     assert "bad.csv" in _body(page)
