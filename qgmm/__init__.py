@@ -11,7 +11,7 @@ Conventions: quaternions scalar first ``[w, x, y, z]``; tangent vectors of
 orientations are world-frame rotation vectors in radians. See ``docs/model.md``.
 """
 
-from . import quaternion
+from . import data, quaternion  # data registers the DataFrame reader of QGMM.fit
 from .gaussian import RegularizationWarning
 from .io import load
 from .kernels import set_backend
@@ -32,6 +32,7 @@ __all__ = [
     "DegenerateComponentWarning",
     "RegularizationWarning",
     "quaternion",
+    "data",
     "reachable_grasps",
     "set_backend",
 ]

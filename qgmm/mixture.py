@@ -27,6 +27,7 @@ import itertools
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -54,6 +55,12 @@ SYMMETRY_TOLERANCE = 1e-8
 #: How far from 1 the weights given to ``from_parameters`` may sum.
 WEIGHT_SUM_TOLERANCE = 1e-9
 _VERSIONS = itertools.count(1)  # parameter versions, unique over all models of the process
+
+
+#: Readers of table-like inputs by type name, ``reader(table, space) -> (N, ambient_dim)``.
+#: Higher layers register theirs (``qgmm.data`` registers pandas' ``DataFrame``), so the
+#: model never imports the data layer.
+TABLE_READERS: dict[str, Callable[[Any, Space], Array]] = {}
 
 
 class ConvergenceWarning(UserWarning):
@@ -244,10 +251,9 @@ class QGMM:
             raise ValueError("this QGMM is not fitted yet: call fit(X) first")
 
     def _validate(self, X: ArrayLike | Mapping[str, ArrayLike], what: str = "X") -> Array:
-        if type(X).__name__ == "DataFrame":  # pandas: columns by name (qgmm.data.frames)
-            from .data.frames import samples_from_dataframe
-
-            X = samples_from_dataframe(X, self.space)
+        reader = TABLE_READERS.get(type(X).__name__)
+        if reader is not None:  # e.g. a pandas DataFrame: columns by name
+            X = reader(X, self.space)
         return self.space.validate(X, what=what)
 
     # --------------------------------------------------- fitted parameters

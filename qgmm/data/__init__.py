@@ -22,11 +22,15 @@ stamps (EuRoC, ROS) lose no precision. Every problem with a file raises
 ``ValueError`` naming the file, the line (or array, or message) and what is wrong.
 """
 
+from .. import mixture as _mixture
 from .columns import ColumnPlan, plan_columns
 from .files import FORMATS, WRITE_FORMATS, load_poses, save_poses
 from .frames import samples_from_dataframe
 from .poses import POSE_VARIABLES, PoseData, is_pose_space, pose_space
 from .rosbag import OptionalDependencyError, PoseTopic, list_pose_topics
+
+# QGMM.fit/score accept a DataFrame by column names through this reader.
+_mixture.TABLE_READERS["DataFrame"] = samples_from_dataframe
 
 __all__ = ["PoseData", "load_poses", "save_poses", "FORMATS", "WRITE_FORMATS",
            "POSE_VARIABLES", "pose_space", "is_pose_space", "list_pose_topics", "PoseTopic",
