@@ -344,9 +344,10 @@ class Robot:
                 counts[child] = below
         best, best_key = self.root_link, (-1, 0, -1, False)
         for link in self.link_names:
-            if counts[link] is None:
+            count = counts[link]
+            if count is None:
                 continue
-            key = (*counts[link], any(h in link.lower() for h in _TIP_HINTS))
+            key = (*count, any(h in link.lower() for h in _TIP_HINTS))
             if key > best_key:
                 best, best_key = link, key
         return best
@@ -790,7 +791,7 @@ def _check_targets(positions, quaternions) -> tuple[Array, Array, bool]:
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"{name}: row {row}, column {col} is {arr[row, col]}")
-    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else []
+    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else np.array([], int)
     if len(huge):
         raise ValueError(f"positions: row {huge[0]} is {P[huge[0]].tolist()}; expected values "
                          f"within ±{MAX_ABS:g}")

@@ -293,28 +293,28 @@ class Space:
         owned = not (isinstance(X, np.ndarray) and np.may_share_memory(arr, X))
         for var in self.layout(names):
             if var.is_quaternion:
-                n, cols = var.name, var.ambient
-                block = out[:, cols]
+                qname, qcols = var.name, var.ambient
+                block = out[:, qcols]
                 with np.errstate(over="ignore"):
                     norm = np.sqrt(np.einsum("ij,ij->i", block, block))
                 huge = np.flatnonzero(~np.isfinite(norm))
                 if huge.size:  # components above 1e154 overflow the norm: scale those rows
                     if not owned:
                         out, owned = out.copy(), True
-                    rows = out[huge, cols]
+                    rows = out[huge, qcols]
                     rows /= np.max(np.abs(rows), axis=1, keepdims=True)
-                    out[huge, cols] = rows
+                    out[huge, qcols] = rows
                     norm[huge] = np.sqrt(np.einsum("ij,ij->i", rows, rows))
                 zero = np.flatnonzero(norm < 1e-12)
                 if zero.size:
                     raise ValueError(
-                        f"{what}: variable {n!r} has a zero quaternion at row {zero[0]} "
+                        f"{what}: variable {qname!r} has a zero quaternion at row {zero[0]} "
                         f"({zero.size} row(s) in all); quaternions must be non-zero [qw qx qy qz]"
                     )
                 if np.any(np.abs(norm - 1.0) > 4 * np.finfo(float).eps):
                     if not owned:
                         out, owned = out.copy(), True
-                    out[:, cols] /= norm[:, None]
+                    out[:, qcols] /= norm[:, None]
         return out
 
     def _locate(self, names: tuple[str, ...], col: int) -> tuple[str, int]:
