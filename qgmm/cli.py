@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -205,7 +206,7 @@ def _cmd_fit(args) -> int:
                  reg_covar=args.reg_covar, tol=args.tol, max_iter=args.max_iter,
                  n_init=args.n_init, init_params=args.init, random_state=args.seed)
 
-    state = {"stop": False, "last": time.perf_counter(), "previous": None}
+    state: dict[str, Any] = {"stop": False, "last": time.perf_counter(), "previous": None}
 
     def on_sigint(signum, frame):
         if state["stop"]:

@@ -166,7 +166,9 @@ class Robot:
 
         Parameters
         ----------
-        path : the ``.urdf`` file or a ``.zip`` archive.
+        path : the ``.urdf`` file or a ``.zip`` archive, or the bytes of
+            either (an upload; meshes of URDF bytes are looked up only under
+            ``mesh_dir``).
         load_meshes : load the visual mesh files (for rendering). Mesh files
             that cannot be found or read give a warning and are listed in
             ``missing_meshes`` / ``unreadable_meshes``; kinematics never need
@@ -179,7 +181,16 @@ class Robot:
         missing or malformed description, ``OSError`` if it cannot be read.
         """
         if isinstance(path, (bytes, bytearray)):
-            return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+            if bytes(path[:4]) == b"PK\x03\x04":
+                return cls.from_archive(path, urdf=urdf, load_meshes=load_meshes)
+            # URDF text: meshes are looked up only under mesh_dir (if given)
+            if mesh_dir is None:
+                return cls._build(bytes(path), "<urdf>", lambda fname: "", load_meshes)
+            import yourdfpy
+
+            return cls._build(bytes(path), "<urdf>",
+                              partial(yourdfpy.filename_handler_magic, dir=str(mesh_dir)),
+                              load_meshes)
         if not isinstance(path, (str, os.PathLike)):
             raise ValueError(f"path must be a file name (str or os.PathLike), got "
                              f"{type(path).__name__}")
@@ -311,15 +322,31 @@ class Robot:
         return path[::-1]
 
     def _default_link(self) -> str:
+        # (revolute joints, -prismatic joints, joints) from the root, memoised along the tree
+        # so that long chains stay linear in their length
+        counts: dict[str, tuple[int, int, int] | None] = {self.root_link: (0, 0, 0)}
+        for link in self.link_names:
+            climb = []
+            while link not in counts:
+                climb.append(link)
+                joint = self._parent.get(link)
+                if joint is None:  # another root: not connected
+                    counts[link] = None
+                    climb.pop()
+                    break
+                link = joint.parent
+            below = counts[link]
+            for child in reversed(climb):
+                if below is not None:
+                    kind = self._parent[child].type
+                    below = (below[0] + (kind in ("revolute", "continuous")),
+                             below[1] - (kind == "prismatic"), below[2] + 1)
+                counts[child] = below
         best, best_key = self.root_link, (-1, 0, -1, False)
         for link in self.link_names:
-            try:
-                path = self._path(link)
-            except ValueError:
+            if counts[link] is None:
                 continue
-            hint = any(h in link.lower() for h in _TIP_HINTS)
-            key = (sum(j.type in ("revolute", "continuous") for j in path),
-                   -sum(j.type == "prismatic" for j in path), len(path), hint)
+            key = (*counts[link], any(h in link.lower() for h in _TIP_HINTS))
             if key > best_key:
                 best, best_key = link, key
         return best
@@ -593,7 +620,8 @@ class Robot:
         to the target in position and orientation (a seed bank of 4096 random
         configurations per link, built once and cached), then uniform random
         configurations. A start stuck in a local minimum begins again from a
-        random configuration within its ``max_iter`` budget. A target stops at
+        random configuration within its ``max_iter`` budget (at most
+        ``2 n_starts`` restarts per target). A target stops at
         its first start within the tolerances; the ``q0`` start is given the
         chance to finish too, and its solution is preferred (the solution
         nearest ``q0`` for a redundant arm: continuity while dragging).
@@ -762,6 +790,10 @@ def _check_targets(positions, quaternions) -> tuple[Array, Array, bool]:
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"{name}: row {row}, column {col} is {arr[row, col]}")
+    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else []
+    if len(huge):
+        raise ValueError(f"positions: row {huge[0]} is {P[huge[0]].tolist()}; expected values "
+                         f"within ±{MAX_ABS:g}")
     # scale by the largest component first, so that huge values do not overflow the norm
     scale = np.abs(Qt).max(axis=1, keepdims=True)
     zero = np.flatnonzero(scale[:, 0] == 0.0)

@@ -56,7 +56,9 @@ def _tangent(variables, ind: str) -> list[str]:
                 f"ry = -qw * {y} + qx * {z} + qy * {w} - qz * {x}",
                 f"rz = -qw * {z} - qx * {y} + qy * {x} + qz * {w}",
                 "vn = math.sqrt(rx * rx + ry * ry + rz * rz)",
-                "s = math.copysign(2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300), rw)",
+                # at w = ±0 the first non-zero of x, y, z gives the sign (q and -q agree)
+                "sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))",
+                "s = math.copysign(2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300), sw)",
                 f"z{t} = rx * s", f"z{t + 1} = ry * s", f"z{t + 2} = rz * s",
             ]
         else:

@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from fuzzlib import DATA_CSV_CELL, DATA_NPZ, DATA_OVERFLOW, ROBOT_CYCLE, case_params, classify
+from fuzzlib import case_params, classify
 from mutate import BINARY_MUTATORS, deep_nesting, mutate_bytes, mutate_json, mutate_urdf
 
 import qgmm
@@ -24,17 +24,12 @@ from qgmm.robot import Robot
 
 N_ROWS = 12
 
-# Seeds that fail until the data.py fixes of issue 13 land (strict xfail: they fail
-# the run once fixed, the cue to delete them here).
-PENDING_CSV = {112: DATA_OVERFLOW, 143: DATA_CSV_CELL, 436: DATA_OVERFLOW, 765: DATA_OVERFLOW}
-PENDING_TUM = {178: DATA_OVERFLOW}
-PENDING_URDF = {91: ROBOT_CYCLE, 137: ROBOT_CYCLE}
-PENDING_NPZ_BYTES = dict.fromkeys(
-    [15, 18, 24, 48, 52, 53, 60, 62, 67, 84, 102, 104, 107, 109, 110, 112, 120, 123, 132, 140,
-     141, 145, 150, 156, 167, 175, 196, 201, 215, 216, 233, 237, 254, 258, 263, 275, 286, 296,
-     297, 298, 300, 302, 303, 326, 343, 347, 354, 362, 371, 380], DATA_NPZ)
-PENDING_NPZ_ARRAYS = {14: DATA_OVERFLOW, 187: DATA_NPZ, 200: DATA_OVERFLOW, 219: DATA_OVERFLOW,
-                      220: DATA_OVERFLOW, 238: DATA_OVERFLOW, 279: DATA_NPZ}
+# Seeds still failing for a fix owned elsewhere: {seed: reason}, xfail(strict=True).
+# (Empty now: the data.py and robot.py fixes of issue 13 landed.)
+PENDING_CSV: dict[int, str] = {}
+PENDING_TUM: dict[int, str] = {}
+PENDING_URDF: dict[int, str] = {}
+PENDING_NPZ_ARRAYS: dict[int, str] = {}
 
 
 def _poses(n=N_ROWS, seed=0) -> PoseData:
@@ -100,7 +95,7 @@ def test_tum_mutations(seed, base_files, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"tum seed {seed}")
 
 
-@pytest.mark.parametrize("seed", case_params(35, 350, pending=PENDING_NPZ_BYTES))
+@pytest.mark.parametrize("seed", case_params(35, 350))
 def test_npz_byte_mutations(seed, base_files, tmp_path):
     rng = np.random.default_rng([3, seed])
     path = tmp_path / f"case{seed}.npz"
@@ -163,7 +158,6 @@ def test_degenerate_contents(fmt, content, tmp_path):
     classify(lambda: _load_and_use(path), [path.name], what=f"{fmt} {content[:8]!r}")
 
 
-@pytest.mark.xfail(strict=True, reason=DATA_NPZ + " (MemoryError for a huge declared shape)")
 def test_zip_bomb_like_npz_is_bounded(tmp_path):
     """A small archive whose member claims a huge size: an error, not a MemoryError."""
     path = tmp_path / "bomb.npz"
