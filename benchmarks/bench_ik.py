@@ -37,6 +37,7 @@ import numpy as np
 from common import base_parser, emit, environment_report, fmt_time, markdown_table, median_time
 
 import qgmm
+from qgmm import kernels
 from qgmm import quaternion as Q
 from qgmm.assets import default_robot
 from qgmm.robot import Robot, _evaluate, _soa_to_quaternions
@@ -157,7 +158,7 @@ def bench_single_fk(name: str, robot: Robot, repeats: int) -> list[str]:
     t_batch = median_time(batched_one, repeats).median / len(q)
     timing = median_time(yourdfpy_one, repeats)
     t_y = timing.median / len(q)
-    return [name, f"{fmt_time(t_fast)} ({qgmm.get_backend()})", fmt_time(t_numpy),
+    return [name, f"{fmt_time(t_fast)} ({kernels.get_backend()})", fmt_time(t_numpy),
             fmt_time(t_batch), fmt_time(t_y), f"{t_batch / t_numpy:.1f}x",
             f"{t_y / t_numpy:.0f}x", f"{t_y / t_fast:.0f}x", f"{timing.load:.2f}"]
 
