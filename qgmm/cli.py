@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -205,7 +206,7 @@ def _cmd_fit(args) -> int:
                  reg_covar=args.reg_covar, tol=args.tol, max_iter=args.max_iter,
                  n_init=args.n_init, init_params=args.init, random_state=args.seed)
 
-    state = {"stop": False, "last": time.perf_counter(), "previous": None}
+    state: dict[str, Any] = {"stop": False, "last": time.perf_counter(), "previous": None}
 
     def on_sigint(signum, frame):
         if state["stop"]:
@@ -267,8 +268,12 @@ def _cmd_info(args) -> int:
 def _is_model_file(name: str) -> bool:
     """A ``.json`` file, or a file whose first non-blank character is ``{``; else pose data."""
     path = Path(name)
-    if path.suffix.lower() == ".json" or not path.is_file():
-        return path.suffix.lower() == ".json" or not _resolve_data(name).is_file()
+    if path.suffix.lower() == ".json":
+        return True
+    if path.is_dir():  # a ROS 2 bag
+        return False
+    if not path.is_file():
+        return not _resolve_data(name).exists()
     try:
         with open(path, "rb") as fh:
             head = fh.read(256).lstrip()

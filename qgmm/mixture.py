@@ -9,7 +9,7 @@ component density is the tangent-space Gaussian ``N(z_k(x); 0, Σ_k)`` with
 to the tangent coordinates and is not renormalised on SO(3), which is harmless
 for components much narrower than a half turn.
 
-EM follows Kim, Haschke and Ritter (2017); see ``docs/method.md``. One
+EM follows Kim, Haschke and Ritter (2017); see ``docs/model.md#em``. One
 iteration is two passes over the data in chunks, each summing per-chunk
 sufficient statistics (so memory stays bounded and the same code could run over
 the chunks of a distributed array):
@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import gaussian, kernels
 from . import quaternion as quat
+from ._threads import single_blas_thread
 from .space import Space
 from .tangent import Charts, exp_at
 
@@ -338,6 +339,7 @@ class QGMM:
             self._set_parameters(*state["_fitted"][:3])
 
     # ------------------------------------------------------------------ fit
+    @single_blas_thread()  # small matrices: BLAS threads only cost time (see _threads.py)
     def fit(
         self,
         X: ArrayLike | Mapping[str, ArrayLike],
@@ -636,7 +638,13 @@ class QGMM:
         estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
         fused = kernels.compiled()
         if fused is not None:
-            return fused.log_joint(self.space, estep, X)
+            out = fused.log_joint(self.space, estep, X)
+            # Samples whose distance to every component overflows: the numpy path finds
+            # their nearest component (gaussian.log_density_stack).
+            far = np.flatnonzero(~np.isfinite(out).any(axis=0) | np.isnan(out).any(axis=0))
+            if far.size:
+                out[:, far] = estep.log_joint(np.ascontiguousarray(X[far].T))
+            return out
         out = np.empty((self.n_components, X.shape[0]))
         for sl in self._chunks(X.shape[0]):
             out[:, sl] = estep.log_joint(np.ascontiguousarray(X[sl].T))
@@ -650,7 +658,12 @@ class QGMM:
         if fused is not None:  # log-sum-exp in the kernel: no (K, N) array
             self._check_fitted()
             estep = self._scorer(self.weights_, self.means_, self.precisions_cholesky_)
-            return fused.log_likelihood(self.space, estep, X)
+            values = fused.log_likelihood(self.space, estep, X)
+            far = np.flatnonzero(~np.isfinite(values))  # overflowed: see _log_joint_all
+            if far.size:
+                values[far] = gaussian.normalize_log_in_place(
+                    estep.log_joint(np.ascontiguousarray(X[far].T)))
+            return values
         return gaussian.normalize_log_in_place(self._log_joint_all(X))
 
     def score(self, X: ArrayLike | Mapping[str, ArrayLike],
@@ -758,6 +771,7 @@ class QGMM:
         return QGMM.from_parameters(space, weights, means, covariances, covariance_type, **params)
 
     # ----------------------------------------------------------- regression
+    @single_blas_thread()
     def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
                 covariance: bool = True):
         """Gaussian mixture regression: the distribution of ``output`` given ``inputs``.
@@ -1119,21 +1133,30 @@ class _JointDistance:
 
 def _kmeans(space: Space, X: Array, weights: Array, K: int, distance: _JointDistance,
             rng: np.random.Generator, n_lloyd: int = 10) -> tuple[Array, NDArray[np.intp]]:
-    """k-means++ seeding then Lloyd iterations with the joint distance."""
+    """Greedy k-means++ seeding then Lloyd iterations with the joint distance.
+
+    Greedy as scikit-learn's ``_kmeans_plusplus``: each new centre is the best of
+    ``2 + int(ln K)`` candidates drawn with probability ∝ weight x squared distance
+    to the closest centre so far (the one that lowers the total most).
+    """
     N = X.shape[0]
     p = weights / weights.sum()
+    n_trials = 2 + int(np.log(K))
     centers = np.empty((K, X.shape[1]))
     centers[0] = X[rng.choice(N, p=p)]
     closest = distance(X, centers[:1])[0]
     for k in range(1, K):
-        mass = closest * weights
-        total = mass.sum()
+        mass = np.cumsum(closest * weights)
+        total = mass[-1]
         if total <= 0:  # fewer distinct points than components
-            choice = rng.choice(N, p=p)
+            candidates = rng.choice(N, size=n_trials, p=p)
         else:
-            choice = rng.choice(N, p=mass / total)
-        centers[k] = X[choice]
-        closest = np.minimum(closest, distance(X, centers[k:k + 1])[0])
+            candidates = np.minimum(np.searchsorted(mass, rng.uniform(size=n_trials) * total),
+                                    N - 1)
+        trial = np.minimum(closest[None, :], distance(X, X[candidates]))  # (n_trials, N)
+        best = int(np.argmin(trial @ weights))
+        centers[k] = X[candidates[best]]
+        closest = trial[best]
     labels = np.argmin(distance(X, centers), axis=0)
     for _ in range(n_lloyd):
         resp = np.zeros((K, N))

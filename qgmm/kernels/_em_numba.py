@@ -114,7 +114,9 @@ def tangent_lanes(XT, means, k, kinds, aoff, toff, dims, Z):
                 rz = -qw * mz - qx * my + qy * mx + qz * mw
                 vn = math.sqrt(rx * rx + ry * ry + rz * rz)
                 s = 2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300)
-                s = math.copysign(s, rw)
+                # at w = ±0 the first non-zero of x, y, z gives the sign (q and -q agree)
+                sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))
+                s = math.copysign(s, sw)
                 Z[t, b] = rx * s
                 Z[t + 1, b] = ry * s
                 Z[t + 2, b] = rz * s
