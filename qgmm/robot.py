@@ -652,6 +652,17 @@ class Robot:
         (M,)`` in metres (``position_error_mm``), ``angle_error (M,)`` in
         degrees and ``iterations (M,)``; for one target, ``(n_joints,)`` and
         scalars.
+
+        Examples
+        --------
+        >>> from qgmm.assets import default_robot
+        >>> robot = Robot.from_urdf(default_robot(), load_meshes=False)
+        >>> p, q = robot.fk(robot.random_configurations(3, rng=0))
+        >>> res = robot.ik(p, q, random_state=0)
+        >>> res.q.shape, bool(res.success.all()), bool(res.position_error.max() < 1e-6)
+        ((3, 7), True, True)
+        >>> robot.ik([5.0, 0, 0], [1.0, 0, 0, 0]).success   # out of reach
+        False
         """
         from .ik import solve
 
