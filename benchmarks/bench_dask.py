@@ -132,7 +132,7 @@ def cluster(workers: int):
     from distributed import Client, LocalCluster
 
     lc = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=40)
+                      dashboard_address=":0", silence_logs=40)
     return lc, Client(lc)
 
 
@@ -172,7 +172,10 @@ def part_memory_vs_cluster(args) -> str:
 
     mem, mem_t, mem_total = fit(X, K, iters, means)
     loads.append(load1())
-    rows.append(["in memory (numpy, 1 process)", f"{mem_t.per_iteration():.3f}", "1.00",
+    from qgmm import kernels
+
+    rows.append([f"in memory ({kernels.get_backend()} backend, 1 process)",
+                 f"{mem_t.per_iteration():.3f}", "1.00",
                  f"{mem_total:.1f}", "-", f"{peak_rss_bytes() / 2**30:.2f} (this process)"])
 
     if not args.no_threads:

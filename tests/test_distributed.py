@@ -137,7 +137,7 @@ def test_local_cluster_with_two_workers(poses):
     kw = dict(max_iter=3, tol=0, random_state=2)
     a = fit_quietly(QGMM(SPACE, 3, **kw), poses)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         X = da.from_array(poses, chunks=500).persist()
         with distributed.get_task_stream(client) as stream:
