@@ -12,7 +12,9 @@ machines; the absolute times depend on the load (reported).
     python benchmarks/bench_browser.py --quick --out benchmarks/results/browser.md
 
 "Switch" is the time from choosing the synthetic helix in tab 1 until both tabs show its
-status (the fit included), then the same back to the robot.
+status (the fit included), then the same back to the robot. The fits use qgmm's compute
+backend as configured: set ``QGMM_BACKEND=numpy`` to keep a slow numba path out of the scene
+figures (the results file says which was used).
 """
 
 from __future__ import annotations
@@ -48,22 +50,25 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
 
     server, app = create_app(port=0)
     app.start()
-    assert app.worker.idle(120), "the default fit did not finish"
+    assert app.worker.idle(300), "the default fit did not finish"
+    print(f"  {view}: app ready", flush=True)
     robot_label = app.tab(__import__("app.tabs", fromlist=["DataTab"]).DataTab).dataset.value
     if view == "heavy":
         heavy_view(app)
     out: dict[str, list[float]] = {"export": [], "switch to helix": [], "switch to robot": []}
     try:
-        one, two = open_page(browser, server, 60_000), open_page(browser, server, 60_000)
+        one, two = open_page(browser, server, 240_000), open_page(browser, server, 240_000)
         for page in (one, two):
             close_toasts(page)
+        print(f"  {view}: two pages open", flush=True)
         time.sleep(2.0)
         tab(one, "Export")
         for _ in range(repeats):
             start = time.perf_counter()
-            with one.expect_download(timeout=120_000):
+            with one.expect_download(timeout=240_000):
                 one.get_by_role("button", name="Export model").click()
             out["export"].append(time.perf_counter() - start)
+            print(f"  {view}: export {out['export'][-1]:.2f} s", flush=True)
             time.sleep(0.5)
         for _ in range(repeats):
             for label, key in ((SYNTHETIC_NAME, "switch to helix"),
@@ -77,8 +82,9 @@ def measure(browser, view: str, repeats: int) -> dict[str, list[float]]:
                     page.wait_for_function(
                         "([n]) => { const t = document.body.innerText; return t.includes(n) "
                         "&& t.includes('converged') && !t.includes('Fitting') "
-                        "&& !t.includes('Loading'); }", arg=[name], timeout=120_000)
+                        "&& !t.includes('Loading'); }", arg=[name], timeout=240_000)
                 out[key].append(time.perf_counter() - start)
+                print(f"  {view}: {key} {out[key][-1]:.2f} s", flush=True)
                 if view == "heavy" and label != SYNTHETIC_NAME:
                     heavy_view(app)
         one.context.close()
@@ -114,8 +120,11 @@ def main() -> None:
         rows.append([key, f"{light:.2f} s", f"{heavy:.2f} s", f"{heavy / light:.1f}", target])
     text += markdown_table(["action", "light default view", "old heavy view",
                             "heavy / light", "target (light)"], rows)
-    text += (f"\n\nMedian of {repeats} runs each. Load average at the end (1/5/15 min): "
-             f"{load_average()}.\n")
+    import os
+
+    text += (f"\n\nMedian of {repeats} runs each; QGMM_BACKEND="
+             f"{os.environ.get('QGMM_BACKEND', 'unset (auto)')}. Load average at the end "
+             f"(1/5/15 min): {load_average()}.\n")
     emit(text, args.out)
 
 

@@ -1,6 +1,6 @@
 """Gaussian mixture regression (GMR) on Euclidean and quaternion variables.
 
-For a query ``x_I`` (method.md §3):
+For a query ``x_I`` (docs/model.md#regression):
 
 1. responsibilities ``h_k ∝ pi_k N(z_k^I; 0, Σ_k^II)``, with ``z_k^I`` the
    input part of the tangent vector at component ``k``;
@@ -35,6 +35,8 @@ Array = NDArray[np.float64]
 
 #: Queries per batch inside ``regress``: bounds the (K, t, t, M) temporaries.
 QUERY_CHUNK = 2048
+#: Eigen-residual above which ``blend_quaternions`` falls back from power iteration to eigh.
+BLEND_RESIDUAL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -112,16 +114,16 @@ def _conditioner(model, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> _C
     with np.errstate(divide="ignore"):
         log_pi = np.log(model.weights_)
     means_out = model.means_[:, space.ambient_index(outputs)]
-    blocks, a, t = [], 0, 0
-    for n in outputs:
-        if space.is_quaternion(n):
-            w = quat.right_matrix(means_out[:, a:a + 4])  # exp(u/2) ⊗ mu_k = W(mu_k) exp(u/2)
+    blocks = []
+    layout = space.layout(outputs)
+    for v in layout:
+        a, t = v.ambient.start, v.tangent.start
+        if v.is_quaternion:
+            w = quat.right_matrix(means_out[:, v.ambient])  # exp(u/2) ⊗ mu_k = W(mu_k) exp(u/2)
             blocks.append(_Block(True, a, t, 4, w))
-            a, t = a + 4, t + 3
         else:
-            d = space.dim(n)
-            blocks.append(_Block(False, a, t, d, means_out[:, a:a + d, None].copy()))
-            a, t = a + d, t + d
+            blocks.append(_Block(False, a, t, v.ambient_dim, means_out[:, v.ambient, None].copy()))
+    a, t = layout[-1].ambient.stop, layout[-1].tangent.stop
     result = _Conditioner(
         inputs, outputs, space.subspace(outputs), log_pi,
         Charts(space, model.means_[:, space.ambient_index(inputs)], inputs),
@@ -178,8 +180,9 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
                        names=in_names, what="inputs")
     cond = _conditioner(model, in_names, out_names)
-    parts = [_regress_chunk(cond, X[s:s + QUERY_CHUNK], covariance)
-             for s in range(0, X.shape[0], QUERY_CHUNK)]
+    step = QUERY_CHUNK if kernels.compiled() is None else max(X.shape[0], 1)  # numba: no temps
+    parts = [_regress_chunk(cond, X[s:s + step], covariance)
+             for s in range(0, X.shape[0], step)]
     if len(parts) == 1:
         mean, cov, resp, logd = parts[0]
     else:
@@ -403,7 +406,7 @@ def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
     The top eigenvector of ``S = Σ_k h_k q_k q_kᵀ`` by power iteration on ``S⁸``
     (same eigenvectors, eigenvalue ratios to the 8th power) from the
     sign-aligned weighted sum, a close start. Queries whose eigen-residual
-    ``|S v - (vᵀ S v) v|`` is still above 1e-12 (nearly equal top eigenvalues:
+    ``|S v - (vᵀ S v) v|`` is still above ``BLEND_RESIDUAL`` (nearly equal top eigenvalues:
     an ill-defined blend) are solved with ``eigh``. Canonical output.
     """
     M = q.shape[2]
@@ -424,7 +427,7 @@ def blend_quaternions(q: Array, h: Array, power_steps: int = 4) -> Array:
     sv -= np.einsum("im,im->m", v, sv) * v
     residual = np.sqrt(np.einsum("im,im->m", sv, sv))
     v = np.ascontiguousarray(v.T)  # (M, 4)
-    todo = np.flatnonzero(residual > 1e-12)
+    todo = np.flatnonzero(residual > BLEND_RESIDUAL)
     if todo.size:
         v[todo] = quat.markley_from_scatter(np.moveaxis(scatter[:, :, todo], 2, 0))
     return quat.canonical(v)

@@ -195,7 +195,8 @@ def test_recomputed_responsibilities_and_karcher_steps_equal_the_numpy_path(
     np.testing.assert_array_equal(kept.means_, fast[0].means_)
 
 
-def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth):
+def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth, monkeypatch):
+    monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_PAIRS", 0)  # small data, still threaded
     X = _pose_data(pose_truth, 9000, seed=3)  # 9 reduction blocks of 1024 samples
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
@@ -250,8 +251,8 @@ def test_scoring_equals_the_numpy_path(pose_truth, variant, covariance_type):
 
 
 def test_scoring_with_a_zero_weight_component_matches(pose_truth):
-    model = QGMM.from_parameters(pose_truth.space, np.array([0.6, 0.4, 0.0]),
-                                 pose_truth.means_, pose_truth.covariances_)
+    model = QGMM.from_parameters(pose_truth.space, [0.6, 0.4, 0.0], pose_truth.means_,
+                                 pose_truth.covariances_)
     Y = _pose_data(pose_truth, 500, seed=7)
     out = {}
     for backend in ("numpy", "numba"):
@@ -271,3 +272,19 @@ def test_vectorisable_atan_and_exp_are_accurate():
     x = -np.concatenate([np.linspace(0, 700, 20001), np.logspace(-300, 2.8, 2001)])
     np.testing.assert_allclose([exp_nonpos(v) for v in x], np.exp(x), rtol=8e-16, atol=0)
     assert exp_nonpos(-np.inf) == 0.0 and exp_nonpos(-800.0) == 0.0 and exp_nonpos(0.0) == 1.0
+
+
+def test_warm_up_in_a_background_thread_while_fitting(pose_truth):
+    import threading
+
+    X = _pose_data(pose_truth, 800, seed=8)
+    seconds = []
+    thread = threading.Thread(target=lambda: seconds.append(kernels.warm_up()))
+    thread.start()
+    with qgmm.set_backend("numba"):
+        fast = QGMM(pose_truth.space, 2, random_state=0, max_iter=5).fit(X)
+    thread.join(600)
+    assert not thread.is_alive() and seconds and seconds[0] >= 0.0
+    with qgmm.set_backend("numpy"):
+        ref = QGMM(pose_truth.space, 2, random_state=0, max_iter=5).fit(X)
+    np.testing.assert_allclose(fast.means_, ref.means_, rtol=0, atol=TOL)
