@@ -198,12 +198,13 @@ class QGMM:
         _check_int("n_init", self.n_init, 1)
         _check_int("chunk_size", self.chunk_size, 1)
         _check_int("karcher_steps", self.karcher_steps, 0)
-        if self.covariance_type not in gaussian.COVARIANCE_TYPES:
+        if not isinstance(self.covariance_type, str) \
+                or self.covariance_type not in gaussian.COVARIANCE_TYPES:
             raise ValueError(
                 f"covariance_type must be one of {gaussian.COVARIANCE_TYPES}, "
                 f"got {self.covariance_type!r}"
             )
-        if self.init_params not in INIT_PARAMS:
+        if not isinstance(self.init_params, str) or self.init_params not in INIT_PARAMS:
             raise ValueError(f"init_params must be one of {INIT_PARAMS}, got {self.init_params!r}")
         _check_number("reg_covar", self.reg_covar)
         _check_number("tol", self.tol)
@@ -225,7 +226,8 @@ class QGMM:
                 raise ValueError(
                     f"means_init must have shape ({K}, {self.space.ambient_dim}), got {m.shape}"
                 )
-            self.space.validate(m, what="means_init")  # finite, non-zero quaternions
+            _check_moments_fit(self.space, self.space.validate(m, what="means_init"),
+                               "means_init")  # finite, non-zero quaternions, not huge
 
     def _check_warm_start(self) -> bool:
         """The previous fit can be continued: same space, K and covariance layout."""
@@ -962,10 +964,15 @@ def _finite_total(value: float, what: str) -> float:
 
 def _check_number(name: str, value) -> None:
     """A finite, non-negative real scalar (not a bool, string or array)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-            value, (int, float, np.integer, np.floating)) or not (
-            np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(
+        value, (int, float, np.integer, np.floating))
+    if ok:
+        try:
+            ok = bool(np.isfinite(float(value)) and value >= 0)
+        except OverflowError:  # an int beyond the float range
+            ok = False
+    if not ok:
+        raise ValueError(f"{name} must be a non-negative number, got {value!r:.80}")
 
 
 def _check_random_state(name: str, value) -> None:
@@ -993,14 +1000,14 @@ def _float_array(name: str, value) -> Array:
 MAX_ABS_VALUE = 1e150
 
 
-def _check_moments_fit(space: Space, X: Array) -> None:
+def _check_moments_fit(space: Space, X: Array, what: str = "X") -> None:
     """EM sums squared deviations: values beyond ``MAX_ABS_VALUE`` would overflow them."""
     for name in space.euclidean_names:
         block = X[:, space.columns(name)]
         big = np.flatnonzero(np.max(np.abs(block), axis=1) > MAX_ABS_VALUE)
         if big.size:
             raise ValueError(
-                f"X: variable {name!r} has a value of {block[big[0]].max():.3g} at row "
+                f"{what}: variable {name!r} has a value of {block[big[0]].max():.3g} at row "
                 f"{big[0]}; values beyond ±{MAX_ABS_VALUE:g} overflow the covariances "
                 "(rescale the data, e.g. to other units)")
 

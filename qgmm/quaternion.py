@@ -130,7 +130,7 @@ def to_rotvec(q: ArrayLike) -> Array:
         sign = np.where(w == 0.0, np.where(lead < 0.0, -1.0, 1.0), sign)
     safe = np.where(vnorm > 0.0, vnorm, 1.0)
     # atan2(|v|, |w|) / |v| -> 1 / |w| as |v| -> 0, so the limit is finite.
-    limit = 2.0 / np.where(aw > 0, aw, 1.0)
+    limit = 2.0 / np.where(aw > 1e-300, aw, 1.0)  # used only where v = 0: any finite value
     scale = np.where(vnorm > 0.0, 2.0 * np.arctan2(vnorm, aw) / safe, limit)
     return v * (sign * scale)[..., None]
 

@@ -26,6 +26,8 @@ from . import quaternion as quat
 __all__ = ["Space", "QUATERNION", "VariableLayout"]
 
 QUATERNION = "quaternion"
+#: Largest dimension of a Euclidean variable (a covariance of 10^4 x 10^4 is 800 MB).
+MAX_DIM = 10_000
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,9 @@ class Space:
                     )
                 specs.append((name, QUATERNION, 4))
             elif isinstance(spec, (int, np.integer)) and not isinstance(spec, bool) and spec > 0:
+                if spec > MAX_DIM:
+                    raise ValueError(f"variable {name!r}: dimension {spec} is above the "
+                                     f"largest supported, {MAX_DIM} (covariances are D x D)")
                 specs.append((name, "euclidean", int(spec)))
             else:
                 raise ValueError(
@@ -272,7 +277,8 @@ class Space:
             if arr.ndim == 1 and arr.shape[0] == width:
                 arr = arr[None, :]
             if arr.ndim != 2 or arr.shape[1] != width:
-                cols = " ".join(self.subspace(names).column_names())
+                cols = " ".join(self.subspace(names).column_names()) if width <= 64 \
+                    else f"{width} columns"
                 raise ValueError(
                     f"{what}: expected an array of shape (N, {width}) with columns [{cols}], "
                     f"got shape {arr.shape}"
