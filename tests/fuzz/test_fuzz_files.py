@@ -25,11 +25,14 @@ from qgmm.robot import Robot
 N_ROWS = 12
 
 # Seeds still failing for a fix owned elsewhere: {seed: reason}, xfail(strict=True).
-# (Empty now: the data.py and robot.py fixes of issue 13 landed.)
+# (The issue-13 classes themselves are fixed; these are further long-form finds.)
 PENDING_CSV: dict[int, str] = {}
 PENDING_TUM: dict[int, str] = {}
-PENDING_URDF: dict[int, str] = {}
-PENDING_NPZ_ARRAYS: dict[int, str] = {}
+PENDING_URDF: dict[int, str] = {66: "pending robot.py fix: a <visual> without <geometry> "
+                                        "gives a TypeError from yourdfpy's parser (Robot._build)"}
+PENDING_NPZ_ARRAYS: dict[int, str] = {187: "pending data fix: a 'demo' array beyond the int64 "
+                                           "range warns 'invalid value in cast' "
+                                           "(data/poses.py:382)"}
 
 
 def _poses(n=N_ROWS, seed=0) -> PoseData:
