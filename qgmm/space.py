@@ -277,10 +277,10 @@ class Space:
             if arr.ndim == 1 and arr.shape[0] == width:
                 arr = arr[None, :]
             if arr.ndim != 2 or arr.shape[1] != width:
-                cols = " ".join(self.subspace(names).column_names()) if width <= 64 \
+                listing = " ".join(self.subspace(names).column_names()) if width <= 64 \
                     else f"{width} columns"
                 raise ValueError(
-                    f"{what}: expected an array of shape (N, {width}) with columns [{cols}], "
+                    f"{what}: expected an array of shape (N, {width}) with columns [{listing}], "
                     f"got shape {arr.shape}"
                 )
         if arr.shape[0] == 0:
