@@ -54,11 +54,20 @@ def _configure_cache() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(target)
 
 
+def _configure_threads() -> None:
+    """Idle OpenMP threads sleep instead of spinning (``OMP_WAIT_POLICY=passive``) unless the
+    user chose a threading layer or a wait policy: spinning made 2-thread kernels 3x slower
+    than 1 thread on a loaded machine, and costs little when the cores are free."""
+    if not os.environ.get("NUMBA_THREADING_LAYER") and not os.environ.get("OMP_WAIT_POLICY"):
+        os.environ["OMP_WAIT_POLICY"] = "passive"
+
+
 def _import_numba():
     """The numba module, or None (the reason is kept for error messages)."""
     with _import_lock:
         if _state["numba"] is None and _state["error"] is None:
             _configure_cache()
+            _configure_threads()
             try:
                 import numba
             except ImportError as exc:  # also numba's own "numpy version not supported"
