@@ -113,8 +113,10 @@ def section_big(rows, N, K, iters):
         with qgmm.set_backend("numba"):
             t = per_iteration(lambda n: qgmm_fit(POSE, X, labels, K, n), iters, 1)
     peak = peak_rss_bytes()
-    _row(rows, f"EM / iteration, N={N:.0e}, K={K}, numba only", 2, t.median, "target 2.5 s",
-         2.5, "<= 2.5 s", t.median <= 2.5, t.load)
+    # the time between consecutive iteration callbacks: the difference method of
+    # per_iteration is swamped here by the (numpy) initialisation's run-to-run variation
+    _row(rows, f"EM / iteration (between callbacks), N={N:.0e}, K={K}, numba only", 2,
+         t.callback, "target 2.5 s", 2.5, "<= 2.5 s", t.callback <= 2.5, t.load)
     rows.append([f"peak RSS of the whole run (data {X.nbytes / 2**30:.2f} GiB)", 2,
                  f"{peak / 2**30:.2f} GiB", "", "", "", "< 3 GB", "yes" if peak < 3e9 else
                  "**no**", f"{load1():.1f}"])
