@@ -26,6 +26,8 @@ from . import quaternion as quat
 __all__ = ["Space", "QUATERNION", "VariableLayout"]
 
 QUATERNION = "quaternion"
+#: Largest dimension of a Euclidean variable (a covariance of 10^4 x 10^4 is 800 MB).
+MAX_DIM = 10_000
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,9 @@ class Space:
                     )
                 specs.append((name, QUATERNION, 4))
             elif isinstance(spec, (int, np.integer)) and not isinstance(spec, bool) and spec > 0:
+                if spec > MAX_DIM:
+                    raise ValueError(f"variable {name!r}: dimension {spec} is above the "
+                                     f"largest supported, {MAX_DIM} (covariances are D x D)")
                 specs.append((name, "euclidean", int(spec)))
             else:
                 raise ValueError(
@@ -272,9 +277,10 @@ class Space:
             if arr.ndim == 1 and arr.shape[0] == width:
                 arr = arr[None, :]
             if arr.ndim != 2 or arr.shape[1] != width:
-                cols = " ".join(self.subspace(names).column_names())
+                listing = " ".join(self.subspace(names).column_names()) if width <= 64 \
+                    else f"{width} columns"
                 raise ValueError(
-                    f"{what}: expected an array of shape (N, {width}) with columns [{cols}], "
+                    f"{what}: expected an array of shape (N, {width}) with columns [{listing}], "
                     f"got shape {arr.shape}"
                 )
         if arr.shape[0] == 0:
@@ -293,28 +299,28 @@ class Space:
         owned = not (isinstance(X, np.ndarray) and np.may_share_memory(arr, X))
         for var in self.layout(names):
             if var.is_quaternion:
-                n, cols = var.name, var.ambient
-                block = out[:, cols]
+                qname, qcols = var.name, var.ambient
+                block = out[:, qcols]
                 with np.errstate(over="ignore"):
                     norm = np.sqrt(np.einsum("ij,ij->i", block, block))
                 huge = np.flatnonzero(~np.isfinite(norm))
                 if huge.size:  # components above 1e154 overflow the norm: scale those rows
                     if not owned:
                         out, owned = out.copy(), True
-                    rows = out[huge, cols]
+                    rows = out[huge, qcols]
                     rows /= np.max(np.abs(rows), axis=1, keepdims=True)
-                    out[huge, cols] = rows
+                    out[huge, qcols] = rows
                     norm[huge] = np.sqrt(np.einsum("ij,ij->i", rows, rows))
                 zero = np.flatnonzero(norm < 1e-12)
                 if zero.size:
                     raise ValueError(
-                        f"{what}: variable {n!r} has a zero quaternion at row {zero[0]} "
+                        f"{what}: variable {qname!r} has a zero quaternion at row {zero[0]} "
                         f"({zero.size} row(s) in all); quaternions must be non-zero [qw qx qy qz]"
                     )
                 if np.any(np.abs(norm - 1.0) > 4 * np.finfo(float).eps):
                     if not owned:
                         out, owned = out.copy(), True
-                    out[:, cols] /= norm[:, None]
+                    out[:, qcols] /= norm[:, None]
         return out
 
     def _locate(self, names: tuple[str, ...], col: int) -> tuple[str, int]:
