@@ -28,7 +28,7 @@ import struct
 import warnings
 import zipfile
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -491,8 +491,9 @@ class Robot:
         """``{link: (positions, quaternions)}`` for several links (default: all connected ones)."""
         if links is None:
             links = [n for n in self.link_names if self._connected(n)]
-        elif isinstance(links, str) or not all(isinstance(n, str) for n in links):
-            raise ValueError(f"links must be a list of link names, got {links!r}")
+        elif isinstance(links, str) or not isinstance(links, Iterable) \
+                or not all(isinstance(n, str) for n in links):
+            raise ValueError(f"links must be a list of link names, got {links!r:.200}")
         return {n: self.fk(q, n) for n in links}
 
     def _connected(self, link: str) -> bool:

@@ -133,6 +133,12 @@ def check_tree(root, source: str) -> None:
             raise ValueError(f"{source}, line {link.sourceline}: link {name!r} is defined twice "
                              f"(first on line {links[name]})")
         links[name] = link.sourceline
+        for shape in link.findall("visual") + link.findall("collision"):
+            geometry = shape.findall("geometry")
+            if len(geometry) != 1 or len(geometry[0]) == 0:
+                raise ValueError(f"{source}, line {shape.sourceline}: link {name!r} has a "
+                                 f"<{shape.tag}> without a <geometry> holding one shape "
+                                 f"(box, cylinder, sphere or mesh)")
     if not links:
         raise ValueError(f"{source}: the URDF has no links")
     n_joints = len(root.findall("joint"))

@@ -379,6 +379,12 @@ def _finish(data: PoseData, where: Callable[[int], str], source: str,
             raise ValueError(f"{source}, {where(row)}: {col} is {arr[tuple(idx)]} "
                              f"(expected a finite number; {rows} row(s) in all)")
         if key == "demo":
+            # labels beyond int64 cannot be cast (numpy warns and gives garbage): refuse them
+            too_big = np.flatnonzero(np.abs(arr) >= 2.0**63)
+            if too_big.size:
+                raise ValueError(f"{source}, {where(int(too_big[0]))}: demo label "
+                                 f"{arr[too_big[0]].item()!r} is outside the 64-bit integer "
+                                 f"range")
             as_int = arr.astype(np.int64)
             wrong = np.flatnonzero(as_int != arr)
             if wrong.size:

@@ -254,14 +254,9 @@ def panda():
     return Robot.from_urdf(default_robot(), load_meshes=False)
 
 
-_PENDING_ROBOT = pytest.mark.xfail(
-    strict=True, reason="pending robot.py fix: Robot.link_poses(q, links=object()) leaks "
-    "TypeError ('object' object is not iterable)")
-
-
 @pytest.mark.parametrize("budget", [
-    pytest.param(25, id="default", marks=_PENDING_ROBOT),
-    pytest.param(500, id="long", marks=(pytest.mark.fuzz_long, _PENDING_ROBOT))])
+    pytest.param(25, id="default"),
+    pytest.param(500, id="long", marks=pytest.mark.fuzz_long)])
 def test_robot_arguments(budget, panda):
     q0 = panda.random_configurations(3, rng=0)
 

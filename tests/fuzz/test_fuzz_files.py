@@ -28,11 +28,8 @@ N_ROWS = 12
 # (The issue-13 classes themselves are fixed; these are further long-form finds.)
 PENDING_CSV: dict[int, str] = {}
 PENDING_TUM: dict[int, str] = {}
-PENDING_URDF: dict[int, str] = {66: "pending robot.py fix: a <visual> without <geometry> "
-                                        "gives a TypeError from yourdfpy's parser (Robot._build)"}
-PENDING_NPZ_ARRAYS: dict[int, str] = {187: "pending data fix: a 'demo' array beyond the int64 "
-                                           "range warns 'invalid value in cast' "
-                                           "(data/poses.py:382)"}
+PENDING_URDF: dict[int, str] = {}
+PENDING_NPZ_ARRAYS: dict[int, str] = {}
 
 
 def _poses(n=N_ROWS, seed=0) -> PoseData:
