@@ -28,7 +28,7 @@ import struct
 import warnings
 import zipfile
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -344,9 +344,10 @@ class Robot:
                 counts[child] = below
         best, best_key = self.root_link, (-1, 0, -1, False)
         for link in self.link_names:
-            if counts[link] is None:
+            count = counts[link]
+            if count is None:
                 continue
-            key = (*counts[link], any(h in link.lower() for h in _TIP_HINTS))
+            key = (*count, any(h in link.lower() for h in _TIP_HINTS))
             if key > best_key:
                 best, best_key = link, key
         return best
@@ -490,8 +491,9 @@ class Robot:
         """``{link: (positions, quaternions)}`` for several links (default: all connected ones)."""
         if links is None:
             links = [n for n in self.link_names if self._connected(n)]
-        elif isinstance(links, str) or not all(isinstance(n, str) for n in links):
-            raise ValueError(f"links must be a list of link names, got {links!r}")
+        elif isinstance(links, str) or not isinstance(links, Iterable) \
+                or not all(isinstance(n, str) for n in links):
+            raise ValueError(f"links must be a list of link names, got {links!r:.200}")
         return {n: self.fk(q, n) for n in links}
 
     def _connected(self, link: str) -> bool:
@@ -652,6 +654,17 @@ class Robot:
         (M,)`` in metres (``position_error_mm``), ``angle_error (M,)`` in
         degrees and ``iterations (M,)``; for one target, ``(n_joints,)`` and
         scalars.
+
+        Examples
+        --------
+        >>> from qgmm.assets import default_robot
+        >>> robot = Robot.from_urdf(default_robot(), load_meshes=False)
+        >>> p, q = robot.fk(robot.random_configurations(3, rng=0))
+        >>> res = robot.ik(p, q, random_state=0)
+        >>> res.q.shape, bool(res.success.all()), bool(res.position_error.max() < 1e-6)
+        ((3, 7), True, True)
+        >>> robot.ik([5.0, 0, 0], [1.0, 0, 0, 0]).success   # out of reach
+        False
         """
         from .ik import solve
 
@@ -790,7 +803,7 @@ def _check_targets(positions, quaternions) -> tuple[Array, Array, bool]:
         if bad.any():
             row, col = np.argwhere(bad)[0]
             raise ValueError(f"{name}: row {row}, column {col} is {arr[row, col]}")
-    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else []
+    huge = np.flatnonzero(np.abs(P).max(axis=1) > MAX_ABS) if len(P) else np.array([], int)
     if len(huge):
         raise ValueError(f"positions: row {huge[0]} is {P[huge[0]].tolist()}; expected values "
                          f"within ±{MAX_ABS:g}")

@@ -25,7 +25,7 @@ from qgmm.robot import Robot
 N_ROWS = 12
 
 # Seeds still failing for a fix owned elsewhere: {seed: reason}, xfail(strict=True).
-# (Empty now: the data.py and robot.py fixes of issue 13 landed.)
+# (The issue-13 classes themselves are fixed; these are further long-form finds.)
 PENDING_CSV: dict[int, str] = {}
 PENDING_TUM: dict[int, str] = {}
 PENDING_URDF: dict[int, str] = {}
