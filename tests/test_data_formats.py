@@ -257,3 +257,35 @@ def test_writers_refuse_what_the_format_cannot_hold(tmp_path):
         save_poses(tmp_path / "a.bag", data, format="bag")
     with pytest.raises(ValueError, match=r"unknown extension '.txt'.*format="):
         save_poses(tmp_path / "a.txt", data)
+
+
+@pytest.mark.parametrize("arrow", [True, False], ids=["pyarrow", "pure"])
+@pytest.mark.parametrize("fmt", ["csv", "tum", "kitti"])
+def test_both_text_writers_round_trip_exactly(tmp_path, monkeypatch, arrow, fmt):
+    """pyarrow's writer (the fast extra) and the pure one give the same numbers back, bit
+    for bit, including extreme magnitudes, negative zero and integer demo labels."""
+    from qgmm.data import text
+
+    if arrow:
+        pytest.importorskip("pyarrow")
+    monkeypatch.setattr(text, "USE_PYARROW", arrow)
+    rng = np.random.default_rng(3)
+    n = 200
+    positions = rng.normal(size=(n, 3)) * np.array([1e-300, 1.0, 1e300])
+    positions[0] = [-0.0, 0.1, 1e-5]
+    demo = np.arange(n) // 50 if fmt == "csv" else None  # only CSV holds demo labels
+    data = PoseData(positions=positions, quaternions=Q.random(n, rng),
+                    time=np.arange(n) * 0.1 + 0.123456789, demo=demo)
+    path = tmp_path / f"poses.{fmt}"
+    save_poses(path, data, format=fmt)
+    back = load_poses(path, format=fmt)
+    assert np.array_equal(back.positions, data.positions)
+    assert np.array_equal(np.signbit(back.positions), np.signbit(data.positions))
+    if fmt == "kitti":  # a rotation matrix on disk: the quaternion comes back to rounding
+        dots = np.abs(np.sum(back.quaternions * data.quaternions, axis=1))
+        assert np.allclose(dots, 1, atol=1e-15)
+    else:
+        assert np.array_equal(back.quaternions, data.quaternions)
+        assert np.array_equal(back.time, data.time)
+    if fmt == "csv":
+        assert np.array_equal(back.demo, data.demo)
