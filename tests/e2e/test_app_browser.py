@@ -75,6 +75,40 @@ def test_page_connects_and_shows_the_panels(page, app_server, artifacts):
     page.screenshot(path=str(artifacts / "app-query.png"))
 
 
+def test_the_answer_is_the_most_prominent_glyph(page, app_server, artifacts):
+    """Item 6: hiding the regressed frame changes more pixels than hiding one mean frame
+    (on average), and it has a label."""
+    server, app = app_server
+    client = next(iter(server.get_clients().values()))
+    # Earlier tests dragged the query and changed K: start from the default query and view.
+    query = app.tab(QueryTab)
+    query.place_gizmo(reset=True)
+    query.refresh()
+    app.scene.frame_camera(client)
+    time.sleep(1.0)
+    scene = server.scene
+    answer = [scene.get_handle_by_name(n) for n in ("/query/result", "/query/marker")]
+    means = [scene.get_handle_by_name(n) for n in ("/model/means", "/model/markers")]
+    assert scene.get_handle_by_name("/query/label") is not None
+    assert all(h is not None for h in answer + means)
+    render = lambda: client.get_render(360, 640)  # noqa: E731
+    full = render()
+    for h in answer:
+        h.visible = False
+    no_answer = render()
+    for h in answer:
+        h.visible = True
+    for h in means:
+        h.visible = False
+    no_means = render()
+    for h in means:
+        h.visible = True
+    K = app.state.model.n_components
+    a, m = _changed(full, no_answer), _changed(full, no_means)
+    print(f"answer {a} px, all {K} means {m} px")
+    assert a > 2 * m / K, (a, m)
+
+
 def test_components_and_fit_update_the_status(page, app_server, artifacts):
     _, app = app_server
     tab(page, "Model")
@@ -177,34 +211,6 @@ def test_dragging_the_gizmo_changes_the_regressed_orientation(page, app_server, 
 
 def _changed(a: np.ndarray, b: np.ndarray) -> int:
     return int(np.sum(np.abs(a.astype(int) - b.astype(int)).sum(axis=-1) > 30))
-
-
-def test_the_answer_is_the_most_prominent_glyph(page, app_server, artifacts):
-    """Item 6: hiding the regressed frame changes more pixels than hiding one mean frame
-    (on average), and it has a label."""
-    server, app = app_server
-    client = next(iter(server.get_clients().values()))
-    scene = server.scene
-    answer = [scene.get_handle_by_name(n) for n in ("/query/result", "/query/marker")]
-    means = [scene.get_handle_by_name(n) for n in ("/model/means", "/model/markers")]
-    assert scene.get_handle_by_name("/query/label") is not None
-    assert all(h is not None for h in answer + means)
-    render = lambda: client.get_render(360, 640)  # noqa: E731
-    full = render()
-    for h in answer:
-        h.visible = False
-    no_answer = render()
-    for h in answer:
-        h.visible = True
-    for h in means:
-        h.visible = False
-    no_means = render()
-    for h in means:
-        h.visible = True
-    K = app.state.model.n_components
-    a, m = _changed(full, no_answer), _changed(full, no_means)
-    print(f"answer {a} px, all {K} means {m} px")
-    assert a > 2 * m / K, (a, m)
 
 
 def test_a_multimodal_answer_lists_its_modes_and_warns(page, app_server, tmp_path):
