@@ -40,7 +40,6 @@ import ctypes
 import operator
 import os
 import sys
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -53,7 +52,6 @@ from .mixture import (
     MAX_ABS_VALUE,
     QGMM,
     RESPONSIBILITY_BYTES,
-    ConvergenceWarning,
     FitProgress,
     _EStep,
     _MomentStats,
@@ -597,17 +595,8 @@ def fit(model: QGMM, X, sample_weight=None, callback: Callable[[FitProgress], bo
         if model._stopped:
             break
 
-    model._set_parameters(*best["params"])
-    model.converged_ = best["converged"]
-    model.n_iter_ = best["n_iter"]
-    model.lower_bound_ = best["lower_bound"]
-    model.history_ = best["history"]
-    if not model.converged_ and not model._stopped:
-        warnings.warn(
-            f"EM did not converge in max_iter={model.max_iter} iterations "
-            f"(last change above tol={model.tol}); raise max_iter or tol",
-            ConvergenceWarning, stacklevel=3)
-    return model
+    assert best is not None  # n_init >= 1 (checked)
+    return model._adopt(best, stacklevel=4)
 
 
 class _Runner:

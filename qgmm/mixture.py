@@ -405,6 +405,12 @@ class QGMM:
             if self._stopped:
                 break
 
+        assert best is not None  # n_init >= 1 (checked)
+        return self._adopt(best, stacklevel=3)
+
+    def _adopt(self, best: dict, stacklevel: int) -> QGMM:
+        """Install the best EM run's parameters and record (warning if it did not converge
+        and was not stopped); shared by the in-memory and the Dask fit."""
         self._set_parameters(*best["params"])
         self.converged_ = best["converged"]
         self.n_iter_ = best["n_iter"]
@@ -414,7 +420,7 @@ class QGMM:
             warnings.warn(
                 f"EM did not converge in max_iter={self.max_iter} iterations "
                 f"(last change above tol={self.tol}); raise max_iter or tol",
-                ConvergenceWarning, stacklevel=2)
+                ConvergenceWarning, stacklevel=stacklevel)
         return self
 
     def fit_predict(self, X: ArrayLike | Mapping[str, ArrayLike], **fit_kwargs) -> NDArray:
