@@ -702,31 +702,8 @@ class _Runner:
 
     def em(self, params, callback, init: int) -> dict:
         """``QGMM._em`` over the blocks."""
-        m = self.model
-        history: list[float] = []
-        converged = False
-        previous = -np.inf
-        n_iter = 0
-        for it in range(1, m.max_iter + 1):
-            n_iter = it
-            ll, params = self.em_step(params)
-            history.append(ll)
-            if m.verbose:
-                print(f"[qgmm] init {init} iteration {it:4d}  mean log-likelihood {ll: .6f}",
-                      flush=True)
-            if callback is not None:
-                w, mu, c = params
-                stop = callback(FitProgress(it, ll, w.copy(), mu.copy(), c.copy(), init))
-                if stop is True:
-                    m._stopped = True
-                    break
-            if abs(ll - previous) < m.tol:
-                converged = True
-                break
-            previous = ll
-        final = self.mean_log_likelihood(params)
-        return {"params": params, "lower_bound": final, "converged": converged,
-                "n_iter": n_iter, "history": history}
+        return self.model._iterate(self.em_step, self.mean_log_likelihood, params, callback,
+                                   init)
 
     # ------------------------------------------------- initialisation
     def initialize(self, rng: np.random.Generator, from_labels: bool):

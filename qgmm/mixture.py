@@ -428,13 +428,22 @@ class QGMM:
         return self.fit(X, **fit_kwargs).predict(X)
 
     def _em(self, X, weights, params, callback, init, rng) -> dict:
+        return self._iterate(lambda p: self._em_step(X, weights, p),
+                             lambda p: self._mean_log_likelihood(X, weights, p),
+                             params, callback, init)
+
+    def _iterate(self, step, score, params, callback, init: int) -> dict:
+        """EM iterations from ``params``: ``step(params) -> (mean log-likelihood, params)``
+        until the change is below ``tol``, ``max_iter`` or a stop from ``callback``;
+        ``score(params)`` gives the final likelihood. Shared by the in-memory and the
+        Dask fit, which differ only in how a step passes over the data."""
         history: list[float] = []
         converged = False
         previous = -np.inf
         n_iter = 0
         for it in range(1, self.max_iter + 1):
             n_iter = it
-            ll, params = self._em_step(X, weights, params)
+            ll, params = step(params)
             history.append(ll)
             if self.verbose:
                 print(f"[qgmm] init {init} iteration {it:4d}  mean log-likelihood {ll: .6f}",
@@ -451,7 +460,7 @@ class QGMM:
             previous = ll
         # The recorded likelihood is at the parameters before the last M-step
         # (as scikit-learn); score once more so lower_bound_ matches the result.
-        final = self._mean_log_likelihood(X, weights, params)
+        final = score(params)
         return {"params": params, "lower_bound": final, "converged": converged,
                 "n_iter": n_iter, "history": history}
 
