@@ -72,7 +72,7 @@ class Extent:
 
     @property
     def query_axes(self) -> float:
-        return 0.16 * self.size
+        return 0.2 * self.size
 
 
 def labels_of(model: QGMM, X: Array) -> NDArray[np.intp]:

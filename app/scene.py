@@ -218,12 +218,11 @@ class SceneView:
             pos = np.asarray(result.draw_position, float)
             color = (255, 60, 60) if result.outside else (250, 190, 0)
             if result.draw_wxyz is not None:
-                a = drawing.axes_instances(pos, result.draw_wxyz, length, 0.07 * length)
-                self.scene.add_batched_meshes_simple(
-                    "/query/result", drawing.CYLINDER_V, drawing.CYLINDER_F,
-                    batched_wxyzs=a["wxyzs"], batched_positions=a["positions"],
-                    batched_scales=a["scales"], batched_colors=a["colors"], lod="off",
-                    cast_shadow=False, receive_shadow=False)
+                # viser's axes (saturated, unlit colours) thicker than the mean frames'
+                self.scene.add_batched_axes(
+                    "/query/result", batched_wxyzs=np.asarray(result.draw_wxyz, float)[None],
+                    batched_positions=pos[None], axes_length=length,
+                    axes_radius=0.08 * length)
             else:
                 self._remove("/query/result")
             self.scene.add_icosphere("/query/marker", radius=0.09 * length, color=color,

@@ -76,8 +76,13 @@ def test_page_connects_and_shows_the_panels(page, app_server, artifacts):
 
 
 def test_the_answer_is_the_most_prominent_glyph(page, app_server, artifacts):
-    """Item 6: hiding the regressed frame changes more pixels than hiding one mean frame
-    (on average), and it has a label."""
+    """Item 6: drawn alone, the regressed frame covers more than twice the pixels of a mean
+    frame (on average over the K means), and it has a label.
+
+    Each glyph is measured against an empty scene (only the grid): point sprites and
+    transparent shells are not pixel-identical between renders of the same scene (about
+    10^3 pixels at their edges, measured), which drowned the full-scene diff this test
+    used before and made it flaky."""
     server, app = app_server
     client = next(iter(server.get_clients().values()))
     # Earlier tests dragged the query and changed K: start from the default query and view.
@@ -85,26 +90,44 @@ def test_the_answer_is_the_most_prominent_glyph(page, app_server, artifacts):
     query.place_gizmo(reset=True)
     query.refresh()
     app.scene.frame_camera(client)
-    time.sleep(1.0)
     scene = server.scene
-    answer = [scene.get_handle_by_name(n) for n in ("/query/result", "/query/marker")]
-    means = [scene.get_handle_by_name(n) for n in ("/model/means", "/model/markers")]
     assert scene.get_handle_by_name("/query/label") is not None
-    assert all(h is not None for h in answer + means)
-    render = lambda: client.get_render(360, 640)  # noqa: E731
-    full = render()
-    for h in answer:
-        h.visible = False
-    no_answer = render()
-    for h in answer:
-        h.visible = True
-    for h in means:
-        h.visible = False
-    no_means = render()
-    for h in means:
-        h.visible = True
+    answer = ["/query/result", "/query/marker"]
+    means = ["/model/means", "/model/markers"]
+    # viser has no public listing of scene nodes; the grid is not a handle, so it stays
+    handles = {n: h for n, h in scene._handle_from_node_name.items()
+               if n.count("/") >= 2 and h.visible}
+    assert all(n in handles for n in answer + means), sorted(handles)
+
+    def render_only(names: list[str]) -> np.ndarray:
+        """A settled frame with only ``names`` visible: viser animates camera moves, so
+        render until two consecutive frames agree (up to the grid's pixel jitter)."""
+        for n, h in handles.items():
+            h.visible = n in names
+        last = client.get_render(360, 640)
+        for _ in range(20):
+            time.sleep(0.2)
+            now = client.get_render(360, 640)
+            if _changed(last, now, slack=2) == 0:
+                return now
+            last = now
+        raise AssertionError("the scene did not settle within 20 renders")
+
+    target = np.asarray(app.scene.extent.camera()[0])
+    wait_for(lambda: np.allclose(client.camera.position, target, atol=1e-3),
+             what="the camera at its default place")
+    try:
+        empty = render_only([])
+        alone = {"answer": render_only(answer), "means": render_only(means)}
+    finally:
+        for h in handles.values():
+            h.visible = True
+    from PIL import Image
+    for name, image in {**alone, "empty": empty}.items():
+        Image.fromarray(image).save(artifacts / f"prominence-{name}.png")
     K = app.state.model.n_components
-    a, m = _changed(full, no_answer), _changed(full, no_means)
+    # slack: the grid's lines move by a pixel between renders of the same scene
+    a, m = (_changed(alone["answer"], empty, slack=2), _changed(alone["means"], empty, slack=2))
     print(f"answer {a} px, all {K} means {m} px")
     assert a > 2 * m / K, (a, m)
 
@@ -209,8 +232,20 @@ def test_dragging_the_gizmo_changes_the_regressed_orientation(page, app_server, 
     page.wait_for_function(f"() => document.body.innerText.includes('{shown}')")
 
 
-def _changed(a: np.ndarray, b: np.ndarray) -> int:
-    return int(np.sum(np.abs(a.astype(int) - b.astype(int)).sum(axis=-1) > 30))
+def _changed(a: np.ndarray, b: np.ndarray, slack: int = 0) -> int:
+    """Pixels of ``a`` that differ from ``b``; with ``slack`` > 0, only those with no match in
+    ``b`` within ``slack`` pixels (the renderer jitters whole frames by a pixel between
+    renders of the same scene)."""
+    a, b = a[..., :3].astype(int), b[..., :3].astype(int)
+    if slack == 0:
+        return int(np.sum(np.abs(a - b).sum(axis=-1) > 30))
+    h, w = a.shape[:2]
+    pad = np.pad(b, ((slack, slack), (slack, slack), (0, 0)), mode="edge")
+    nearest = np.full((h, w), np.inf)
+    for dy in range(2 * slack + 1):
+        for dx in range(2 * slack + 1):
+            nearest = np.minimum(nearest, np.abs(a - pad[dy:dy + h, dx:dx + w]).sum(axis=-1))
+    return int(np.sum(nearest > 30))
 
 
 def test_a_multimodal_answer_lists_its_modes_and_warns(page, app_server, tmp_path):
