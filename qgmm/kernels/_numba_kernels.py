@@ -295,8 +295,10 @@ def regress_chunk(c, X, want_cov: bool):
     resp, log_density = np.empty((M, K)), np.empty(M)
     if M <= FEW_QUERIES:
         rg.regress_few(X, *packed, want_cov, mean, cov, resp, log_density)
+    elif M < PARALLEL_MIN_QUERIES or numba.get_num_threads() == 1:
+        rg.regress_serial(X, *packed, want_cov, mean, cov, resp, log_density)
     else:
-        with _threads(M >= PARALLEL_MIN_QUERIES):
+        with call_lock:
             rg.regress_batch(X, *packed, want_cov, mean, cov, resp, log_density)
     return mean, (cov if want_cov else None), resp, log_density
 
@@ -310,6 +312,12 @@ def _warm_regression(space, X) -> None:
     for rows in (X[:1], X[:FEW_QUERIES + 1]):
         for want_cov in (True, False):
             regress_chunk(cond, rows[:, :3], want_cov)
+    from . import _regress_numba as rg
+
+    rows = _rows(X[:FEW_QUERIES + 1, :3])
+    mean, cov, resp, logd = regress_chunk(cond, rows, True)
+    with call_lock:  # the parallel kernel (batches of at least PARALLEL_MIN_QUERIES)
+        rg.regress_batch(rows, *_pack_conditioner(cond), True, mean, cov, resp, logd)
 
 
 # ------------------------------------------------------------------- FK
