@@ -794,7 +794,6 @@ class QGMM:
         return QGMM.from_parameters(space, weights, means, covariances, covariance_type, **params)
 
     # ----------------------------------------------------------- regression
-    @single_blas_thread()
     def regress(self, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
                 covariance: bool = True):
         """Gaussian mixture regression: the distribution of ``output`` given ``inputs``.

@@ -28,12 +28,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import gaussian, kernels
 from . import quaternion as quat
+from ._threads import single_blas_thread
 from .space import Space
 from .tangent import Charts, rotvec_into
 
 Array = NDArray[np.float64]
 
-#: Queries per batch inside ``regress``: bounds the (K, t, t, M) temporaries.
+#: Queries per batch of the numpy path: bounds the (K, t, t, M) temporaries.
 QUERY_CHUNK = 2048
 #: Eigen-residual above which ``blend_quaternions`` falls back from power iteration to eigh.
 BLEND_RESIDUAL = 1e-12
@@ -165,6 +166,68 @@ def _split_names(space: Space, inputs, output) -> tuple[tuple[str, ...], tuple[s
     return in_names, out_names
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """A checked (inputs -> output) request of one model version, cached by its spelling."""
+
+    in_names: tuple[str, ...]
+    dims: tuple[int, ...]  # ambient width of each input
+    euclidean: bool  # every input Euclidean (no normalisation: the quick query check applies)
+    cond: _Conditioner
+
+
+def _plan(model, inputs, output) -> _Plan:
+    """Checked names and the conditioner; cached per model version and the way the names
+    were given, so that a repeated call skips the checks."""
+    key = None
+    if isinstance(inputs, dict) and (isinstance(output, str) or (
+            isinstance(output, (tuple, list)) and all(isinstance(n, str) for n in output))):
+        key = ("plan", tuple(inputs), output if isinstance(output, str) else tuple(output),
+               model.version_)
+        found = model.__dict__.get("_conditioners", {}).get(key)
+        if found is not None:
+            return found
+    space: Space = model.space
+    in_names, out_names = _split_names(space, inputs, output)
+    dims = tuple(space.dim(n) for n in in_names)
+    plan = _Plan(in_names, dims, not any(space.is_quaternion(n) for n in in_names),
+                 _conditioner(model, in_names, out_names))
+    if key is not None:
+        model.__dict__.setdefault("_conditioners", {})[key] = plan
+    return plan
+
+
+def _quick_queries(plan: _Plan, inputs) -> tuple[Array, bool] | None:
+    """``(X (M, a_in), single)`` for finite float arrays of the expected shapes and Euclidean
+    inputs, or None (then ``Space.validate`` checks, converts or explains)."""
+    if not plan.euclidean:
+        return None
+    values = []
+    for n in plan.in_names:
+        v = inputs[n]
+        if type(v) is not np.ndarray or v.dtype != np.float64:
+            return None
+        values.append(v)
+    single = all(v.ndim <= (0 if dim == 1 else 1) for v, dim in zip(values, plan.dims,
+                                                                     strict=True))
+    blocks = []
+    for v, dim in zip(values, plan.dims, strict=True):
+        if single:
+            if v.shape != ((dim,) if dim > 1 else ()):
+                return None
+            blocks.append(v.reshape(1, dim))
+        elif v.ndim == 2 and v.shape[1] == dim:
+            blocks.append(v)
+        elif v.ndim == 1 and dim == 1:
+            blocks.append(v[:, None])
+        else:
+            return None
+    X = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
+    if X.shape[0] == 0 or not np.isfinite(X).all():
+        return None
+    return X, single
+
+
 def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
             covariance: bool = True) -> Regression:
     """Condition a fitted ``QGMM`` on ``inputs`` and predict ``output`` (see module docs).
@@ -172,22 +235,44 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
     ``covariance=False`` skips the covariance (``Regression.covariance`` is then
     ``None``), about twice as fast for large batches.
     """
-    space: Space = model.space
-    in_names, out_names = _split_names(space, inputs, output)
+    plan = _plan(model, inputs, output)
     if not isinstance(covariance, (bool, np.bool_)):
         raise ValueError(f"covariance must be True or False, got {covariance!r}")
-    single = all(np.ndim(inputs[n]) <= (0 if space.dim(n) == 1 else 1) for n in in_names)
-    X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n] for n in in_names},
-                       names=in_names, what="inputs")
-    cond = _conditioner(model, in_names, out_names)
-    step = QUERY_CHUNK if kernels.compiled() is None else max(X.shape[0], 1)  # numba: no temps
-    parts = [_regress_chunk(cond, X[s:s + step], covariance)
-             for s in range(0, X.shape[0], step)]
-    if len(parts) == 1:
-        mean, cov, resp, logd = parts[0]
+    quick = _quick_queries(plan, inputs)
+    if quick is None:
+        space: Space = model.space
+        in_names = plan.in_names
+        single = all(np.ndim(inputs[n]) <= (0 if space.dim(n) == 1 else 1) for n in in_names)
+        X = space.validate({n: np.atleast_1d(inputs[n]) if single else inputs[n]
+                            for n in in_names}, names=in_names, what="inputs")
     else:
-        mean, cov, resp, logd = (None if p[0] is None else np.concatenate(p)
-                                 for p in zip(*parts, strict=True))
+        X, single = quick
+    cond = plan.cond
+    if kernels.compiled() is None:
+        with single_blas_thread():  # small matrices: BLAS threads only cost time
+            mean, cov, resp, logd, finite = _regress_numpy(cond, X, covariance)
+    else:
+        mean, cov, resp, logd, finite = _regress_chunk(cond, X, covariance)
+    if not finite:
+        _check_finite(mean, cov)
+    if single:
+        mean, resp, logd = mean[0], resp[0], logd[0]
+        cov = None if cov is None else cov[0]
+    return Regression(mean, cov, resp, logd, cond.out_space)
+
+
+def _regress_numpy(cond: _Conditioner, X: Array, covariance: bool):
+    """``_regress_chunk`` over chunks of ``QUERY_CHUNK`` queries (bounded temporaries)."""
+    if X.shape[0] <= QUERY_CHUNK:
+        return _regress_chunk(cond, X, covariance)
+    parts = [_regress_chunk(cond, X[s:s + QUERY_CHUNK], covariance)
+             for s in range(0, X.shape[0], QUERY_CHUNK)]
+    mean, cov, resp, logd = (None if p[0] is None else np.concatenate(p)
+                             for p in list(zip(*parts, strict=True))[:4])
+    return mean, cov, resp, logd, all(p[4] for p in parts)
+
+
+def _check_finite(mean: Array, cov: Array | None) -> None:
     bad = ~np.isfinite(mean).all(axis=1)
     if cov is not None:
         bad |= ~np.isfinite(cov).all(axis=(1, 2))
@@ -196,10 +281,6 @@ def regress(model, inputs: Mapping[str, ArrayLike], output: str | Sequence[str],
         raise ValueError(f"inputs row {row}: the regression overflows float64 (the query is "
                          f"astronomically far from every component); {int(bad.sum())} row(s) "
                          "in all")
-    if single:
-        mean, resp, logd = mean[0], resp[0], logd[0]
-        cov = None if cov is None else cov[0]
-    return Regression(mean, cov, resp, logd, cond.out_space)
 
 
 def condition(model, inputs: Mapping[str, ArrayLike],
@@ -291,17 +372,18 @@ def _skew(u: Array) -> Array:
 
 
 def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
-    """One batch of queries ``X (M, a_in)``; all intermediates are component-major."""
+    """One batch of queries ``X (M, a_in)``: ``(mean, covariance or None, responsibilities
+    (M, K), log density (M,), known finite?)``; numpy intermediates are component-major."""
     fused = kernels.compiled()
     if fused is not None:
         try:
-            out = fused.regress_chunk(c, X, want_cov)
+            *out, bad = fused.regress_chunk(c, X, want_cov)
         except np.linalg.LinAlgError:  # NaN from an overflow inside the kernel
-            out = None
+            bad = 1
         # Queries so far away that the kernel overflows: the numpy path below floors
-        # their densities (gaussian.log_density_stack) and checks its result.
-        if out is not None and all(a is None or np.all(np.isfinite(a)) for a in out):
-            return out
+        # their densities (gaussian.log_density_stack) and the caller checks its result.
+        if bad == 0:
+            return (*out, True)
     Z = c.charts_in.tangent(np.ascontiguousarray(X.T))  # (K, t_in, M)
     h = gaussian.log_density_stack(Z, c.prec_in, "full", c.log_det_in)
     h += c.log_pi[:, None]
@@ -319,8 +401,8 @@ def _regress_chunk(c: _Conditioner, X: Array, want_cov: bool):
             mean[:, b.a:b.a + b.d] = np.einsum("km,kdm->md", h, y)
         points.append(y)
     if not want_cov:
-        return mean, None, h.T, log_density
-    return mean, _covariance(c, h, points, mean), h.T, log_density
+        return mean, None, h.T, log_density, False
+    return mean, _covariance(c, h, points, mean), h.T, log_density, False
 
 
 def _covariance(c: _Conditioner, h: Array, points: list[Array], mean: Array) -> Array:

@@ -284,7 +284,8 @@ def _pack_conditioner(c):
 
 
 def regress_chunk(c, X, want_cov: bool):
-    """``regression._regress_chunk``: ``(mean, covariance or None, resp (M, K), log p (M,))``."""
+    """``regression._regress_chunk``: ``(mean, covariance or None, resp (M, K), log p (M,),
+    number of rows with a non-finite mean, covariance or log density)``."""
     from . import _regress_numba as rg
 
     packed = _pack_conditioner(c)
@@ -294,13 +295,13 @@ def regress_chunk(c, X, want_cov: bool):
     cov = np.empty((M, c.t_out, c.t_out)) if want_cov else np.empty((1, 1, 1))
     resp, log_density = np.empty((M, K)), np.empty(M)
     if M <= FEW_QUERIES:
-        rg.regress_few(X, *packed, want_cov, mean, cov, resp, log_density)
+        bad = rg.regress_few(X, *packed, want_cov, mean, cov, resp, log_density)
     elif M < PARALLEL_MIN_QUERIES or numba.get_num_threads() == 1:
-        rg.regress_serial(X, *packed, want_cov, mean, cov, resp, log_density)
+        bad = rg.regress_serial(X, *packed, want_cov, mean, cov, resp, log_density)
     else:
         with call_lock:
-            rg.regress_batch(X, *packed, want_cov, mean, cov, resp, log_density)
-    return mean, (cov if want_cov else None), resp, log_density
+            bad = rg.regress_batch(X, *packed, want_cov, mean, cov, resp, log_density)
+    return mean, (cov if want_cov else None), resp, log_density, bad
 
 
 def _warm_regression(space, X) -> None:
@@ -315,7 +316,7 @@ def _warm_regression(space, X) -> None:
     from . import _regress_numba as rg
 
     rows = _rows(X[:FEW_QUERIES + 1, :3])
-    mean, cov, resp, logd = regress_chunk(cond, rows, True)
+    mean, cov, resp, logd, _ = regress_chunk(cond, rows, True)
     with call_lock:  # the parallel kernel (batches of at least PARALLEL_MIN_QUERIES)
         rg.regress_batch(rows, *_pack_conditioner(cond), True, mean, cov, resp, logd)
 

@@ -236,7 +236,8 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
            gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov, want_cov,
            mean, cov, resp, log_density, xt, z, yv, maha, logp, u, Y, top, total, best, hbest,
            acc, mb, A, T, d, C, S4, v4, P4, Q4, t4):
-    """Queries ``m0 .. m0+nb-1`` (``nb <= LANES``; lanes past ``nb`` repeat query ``m0``)."""
+    """Queries ``m0 .. m0+nb-1`` (``nb <= LANES``; lanes past ``nb`` repeat query ``m0``);
+    returns how many of them have a non-finite mean, covariance or log density."""
     K = means_in.shape[0]
     t_in = prec.shape[1]
     t_out = gain.shape[1]
@@ -390,11 +391,15 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                 for k in range(K):
                     for b in range(LANES):
                         mb[a + i, b] += logp[k, b] * Y[k, a + i, b]
+    bad = 0
     for b in range(nb):
+        ok = math.isfinite(log_density[m0 + b])
         for c in range(mb.shape[0]):
             mean[m0 + b, c] = mb[c, b]
+            ok = ok and math.isfinite(mb[c, b])
+        bad += 0 if ok else 1
     if not want_cov:
-        return
+        return bad
     # 4. covariance at the blend: Σ_k h_k (A_k S_k A_kᵀ + d_k d_kᵀ) (upper triangle)
     for i in range(t_out):
         for j in range(t_out):
@@ -458,11 +463,18 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                         yv[b] += T[i, e, b] * A[j, e, b]
                 for b in range(LANES):
                     C[i, j, b] += logp[k, b] * yv[b]
+    bad = 0
     for b in range(nb):
+        ok = math.isfinite(log_density[m0 + b])
+        for c in range(mb.shape[0]):
+            ok = ok and math.isfinite(mb[c, b])
         for i in range(t_out):
             for j in range(i, t_out):
                 cov[m0 + b, i, j] = C[i, j, b]
                 cov[m0 + b, j, i] = C[i, j, b]
+                ok = ok and math.isfinite(C[i, j, b])
+        bad += 0 if ok else 1
+    return bad
 
 
 @njit(**_SERIAL)
@@ -480,13 +492,15 @@ def _scratch(K, a_in, t_in, t_out, a_out):
 def _run(X, lo, hi, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det, log_pi,
          gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov, want_cov,
          mean, cov, resp, log_density):
-    """Queries ``lo .. hi-1`` on the calling thread."""
+    """Queries ``lo .. hi-1`` on the calling thread; returns the number of non-finite rows."""
     w = _scratch(means_in.shape[0], X.shape[1], prec.shape[1], gain.shape[1],
                  means_out.shape[1])
+    bad = 0
     for m0 in range(lo, hi, LANES):
-        _block(X, m0, min(LANES, hi - m0), in_kinds, in_aoff, in_toff, in_dims, means_in,
+        bad += _block(X, m0, min(LANES, hi - m0), in_kinds, in_aoff, in_toff, in_dims, means_in,
                prec, log_det, log_pi, gain, out_kinds, out_aoff, out_toff, out_dims,
                means_out, cond_cov, want_cov, mean, cov, resp, log_density, *w)
+    return bad
 
 
 @njit(**_SERIAL)
@@ -494,7 +508,7 @@ def regress_serial(X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                    gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov,
                    want_cov, mean, cov, resp, log_density):
     """``regress_batch`` on the calling thread (no thread start-up)."""
-    _run(X, 0, X.shape[0], in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det,
+    return _run(X, 0, X.shape[0], in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det,
          log_pi, gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov, want_cov,
          mean, cov, resp, log_density)
 
@@ -504,14 +518,17 @@ def regress_batch(X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_de
                   gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov, want_cov,
                   mean, cov, resp, log_density):
     """All queries ``X (M, a_in)``; writes ``mean (M, a_out)``, ``cov (M, t, t)`` (when
-    ``want_cov``), ``resp (M, K)`` and ``log_density (M,)``. Blocks of ``QUERY_BLOCK``
-    queries in parallel; no reduction across queries (thread-count independent)."""
+    ``want_cov``), ``resp (M, K)`` and ``log_density (M,)``; returns the number of rows
+    with a non-finite mean, covariance or log density. Blocks of ``QUERY_BLOCK`` queries
+    in parallel; no reduction across queries but that count (thread-count independent)."""
     M = X.shape[0]
     nblk = (M + QUERY_BLOCK - 1) // QUERY_BLOCK
+    bad = 0
     for blk in prange(nblk):
-        _run(X, blk * QUERY_BLOCK, min(M, (blk + 1) * QUERY_BLOCK), in_kinds, in_aoff,
+        bad += _run(X, blk * QUERY_BLOCK, min(M, (blk + 1) * QUERY_BLOCK), in_kinds, in_aoff,
              in_toff, in_dims, means_in, prec, log_det, log_pi, gain, out_kinds, out_aoff,
              out_toff, out_dims, means_out, cond_cov, want_cov, mean, cov, resp, log_density)
+    return bad
 
 
 @njit(**_SERIAL)
@@ -614,8 +631,11 @@ def _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_de
                 for k in range(K):
                     s += logp[k] * Y[k, a + i]
                 mean[m, a + i] = s
+    ok = math.isfinite(log_density[m])
+    for i in range(mean.shape[1]):
+        ok = ok and math.isfinite(mean[m, i])
     if not want_cov:
-        return
+        return 0 if ok else 1
     # 5. covariance at the blend
     for i in range(t_out):
         for j in range(t_out):
@@ -668,6 +688,10 @@ def _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_de
                 for c in range(t_out):
                     s += A[i, c] * SA[c, j]
                 cov[m, i, j] += h * s + (d[i] * h) * d[j]
+    for i in range(t_out):
+        for j in range(t_out):
+            ok = ok and math.isfinite(cov[m, i, j])
+    return 0 if ok else 1
 
 
 @njit(**_SERIAL)
@@ -675,7 +699,7 @@ def regress_few(X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det,
                 gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov, want_cov,
                 mean, cov, resp, log_density):
     """``regress_batch`` one query at a time on the calling thread (a handful of queries:
-    no lanes to fill, no thread start-up)."""
+    no lanes to fill, no thread start-up); returns the number of non-finite rows."""
     K, t_in = prec.shape[0], prec.shape[1]
     t_out, a_out = gain.shape[1], means_out.shape[1]
     z, logp = np.empty((K, t_in)), np.empty(K)
@@ -683,8 +707,10 @@ def regress_few(X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det,
     d, A, SA = np.empty(t_out), np.empty((t_out, t_out)), np.empty((t_out, t_out))
     S4, v4, P4, Q4, t4 = (np.empty((4, 4)), np.empty(4), np.empty((4, 4)), np.empty((4, 4)),
                           np.empty(4))
+    bad = 0
     for m in range(X.shape[0]):
-        _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det, log_pi,
-                   gain, out_kinds, out_aoff, out_toff, out_dims, means_out, cond_cov,
-                   want_cov, z, logp, U, Y, d, A, SA, S4, v4, P4, Q4, t4, mean, cov, resp,
-                   log_density)
+        bad += _one_query(m, X, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_det,
+                          log_pi, gain, out_kinds, out_aoff, out_toff, out_dims, means_out,
+                          cond_cov, want_cov, z, logp, U, Y, d, A, SA, S4, v4, P4, Q4, t4,
+                          mean, cov, resp, log_density)
+    return bad
