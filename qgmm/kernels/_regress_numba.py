@@ -124,13 +124,13 @@ QUERY_BLOCK = 256
 # sin(r)/r and cos(r) on |r| <= pi/4 by Taylor series in r² (truncation below 1e-19).
 _SINC = tuple((-1.0) ** n / math.factorial(2 * n + 1) for n in range(10))
 _COS = tuple((-1.0) ** n / math.factorial(2 * n) for n in range(11))
-_PIO4_SQ = (0.25 * math.pi) ** 2
 # pi/2 in three parts (Cephes' DP1..DP3 times 2): n * _PIO2_1 is exact for n < 2^29.
 _PIO2_1, _PIO2_2, _PIO2_3 = (1.5707962512969970703125, 7.5497894158615963533e-8,
                              5.3903028581581190529e-15)
-#: Half-angles above which the range reduction is not trusted: NaN (the caller then uses
-#: the numpy path, which handles astronomically far queries).
-_HALF_MAX = 1e6
+#: Squared half-angles above which ``cos_sinc``'s range reduction is not trusted: the
+#: lane's log density is made NaN, so that the caller uses the numpy path (which
+#: handles such astronomically far queries).
+HALF_SQ_MAX = 1e12
 
 
 @njit(**_SERIAL)
@@ -147,31 +147,30 @@ def _cos_poly(r2):
                  * r2 + c[4]) * r2 + c[3]) * r2 + c[2]) * r2 + c[1]) * r2 + c[0])
 
 
-@njit(**_SERIAL)
+@njit(inline="always", **_SERIAL)
 def cos_sinc(h2):
-    """``(cos h, sin(h) / h)`` for ``h = sqrt(h2) >= 0`` (NaN beyond ``_HALF_MAX``).
+    """``(cos h, sin(h) / h)`` for ``h = sqrt(h2)``, ``0 <= h2 <= HALF_SQ_MAX`` (callers
+    check the range), to about 1 ulp.
 
-    Branch-free (selects only), so lane loops calling it vectorise; about 1 ulp.
+    Branch-free (selects between computed values), and inlined at numba's level: as a
+    called function (too big for LLVM's inliner) it kept the lane loops scalar.
     """
-    small_c = _cos_poly(h2)
-    small_s = _sinc_poly(h2)
     h = math.sqrt(h2)
     n = math.floor(h * (2.0 / math.pi) + 0.5)
-    r = ((h - n * _PIO2_1) - n * _PIO2_2) - n * _PIO2_3
+    r = ((h - n * _PIO2_1) - n * _PIO2_2) - n * _PIO2_3  # |r| <= pi/4
     r2 = r * r
-    sr = r * _sinc_poly(r2)
+    sp = _sinc_poly(r2)
+    sr = r * sp
     cr = _cos_poly(r2)
-    q = n - 4.0 * math.floor(0.25 * n)  # quadrant 0..3
-    odd = q == 1.0 or q == 3.0
-    sh = cr if odd else sr
-    ch = sr if odd else cr
-    sh = -sh if q >= 2.0 else sh
-    ch = -ch if q == 1.0 or q == 2.0 else ch
-    big = h2 > _PIO4_SQ
-    c = ch if big else small_c
-    s = sh / h if big else small_s
-    bad = not h <= _HALF_MAX
-    return (math.nan if bad else c), (math.nan if bad else s)
+    half = math.floor(0.5 * n)
+    odd = n - 2.0 * half  # quadrant n mod 4 = 2 q2 + odd
+    swap = odd == 1.0
+    sh = cr if swap else sr
+    ch = sr if swap else cr
+    q2 = half - 2.0 * math.floor(0.5 * half)
+    sh *= 1.0 - 2.0 * q2  # quadrants 2, 3
+    ch *= 1.0 - 2.0 * (q2 + odd - 2.0 * q2 * odd)  # quadrants 1, 2 (q2 xor odd)
+    return ch, (sp if n == 0.0 else sh / h)
 
 
 @njit(**_SERIAL)
@@ -182,7 +181,7 @@ def _rotvec_scale(rw, rx, ry, rz):
     return math.copysign(2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300), sw)
 
 
-@njit(**_SERIAL)
+@njit(inline="always", **_SERIAL)
 def _sym_square(a00, a01, a02, a03, a11, a12, a13, a22, a23, a33):
     """Upper triangle of ``A²`` for a symmetric 4x4 ``A`` given by its upper triangle."""
     p00 = a00 * a00 + a01 * a01 + a02 * a02 + a03 * a03
@@ -207,9 +206,11 @@ def _markley_lanes(acc, out):
         s00, s01, s02, s03 = acc[0, b], acc[1, b], acc[2, b], acc[3, b]
         s11, s12, s13, s22, s23, s33 = acc[4, b], acc[5, b], acc[6, b], acc[7, b], acc[8, b], \
             acc[9, b]
-        p = _sym_square(s00, s01, s02, s03, s11, s12, s13, s22, s23, s33)
-        p = _sym_square(*p)
-        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = _sym_square(*p)
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = _sym_square(
+            s00, s01, s02, s03, s11, s12, s13, s22, s23, s33)
+        for _ in range(2):  # S^2 -> S^4 -> S^8
+            p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = _sym_square(
+                p00, p01, p02, p03, p11, p12, p13, p22, p23, p33)
         v0, v1, v2, v3 = acc[10, b], acc[11, b], acc[12, b], acc[13, b]
         for _ in range(4):
             t0 = p00 * v0 + p01 * v1 + p02 * v2 + p03 * v3
@@ -246,6 +247,7 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
         src = m0 + b if b < nb else m0
         for c in range(a_in):
             xt[c, b] = X[src, c]
+        hbest[b] = 0.0  # largest squared half-angle of an exp map (cos_sinc's range)
     # 1. per component: input tangent vectors, log densities, predictions y_k
     for k in range(K):
         for v in range(in_kinds.shape[0]):
@@ -298,7 +300,9 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                     means_out[k, a + 3]
                 for b in range(LANES):
                     ux, uy, uz = u[t, b], u[t + 1, b], u[t + 2, b]
-                    ew, sinc = cos_sinc(0.25 * (ux * ux + uy * uy + uz * uz))
+                    h2 = 0.25 * (ux * ux + uy * uy + uz * uz)
+                    hbest[b] = max(hbest[b], h2)
+                    ew, sinc = cos_sinc(h2)
                     sinc *= 0.5
                     ex, ey, ez = ux * sinc, uy * sinc, uz * sinc
                     Y[k, a, b] = ew * mw - ex * mx - ey * my - ez * mz
@@ -312,6 +316,7 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                         Y[k, a + i, b] = mu + u[t + i, b]
     # 2. responsibilities (log-sum-exp per lane), the highest-weight component
     for b in range(LANES):
+        maha[b] = hbest[b]  # kept for the range check of cos_sinc below
         top[b] = -np.inf
     for k in range(K):
         for b in range(LANES):
@@ -339,7 +344,8 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
     for b in range(nb):
         for k in range(K):
             resp[m0 + b, k] = logp[k, b]
-        log_density[m0 + b] = math.log(total[b]) + top[b]
+        ld = math.log(total[b]) + top[b]
+        log_density[m0 + b] = ld if maha[b] <= HALF_SQ_MAX else math.nan  # NaN: numpy path
     # 3. blends
     for v in range(out_kinds.shape[0]):
         a = out_aoff[v]
