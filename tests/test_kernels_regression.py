@@ -23,7 +23,22 @@ def _both(model, inputs, output, covariance=True):
     for backend in ("numpy", "numba"):
         with qgmm.set_backend(backend):
             out[backend] = model.regress(inputs, output, covariance=covariance)
+    _assert_kernel_finished(model, inputs, output, covariance)
     return out["numpy"], out["numba"]
+
+
+def _assert_kernel_finished(model, inputs, output, covariance):
+    """The numba kernel answered every query itself (no row left to the numpy fall-back)."""
+    from qgmm.kernels import _numba_kernels
+    from qgmm.regression import _plan
+
+    plan = _plan(model, inputs, output)
+    space = model.space
+    X = space.validate({n: np.reshape(inputs[n], (-1, space.dim(n))) for n in plan.in_names},
+                       names=plan.in_names, what="inputs")
+    with qgmm.set_backend("numba"):
+        *_, bad = _numba_kernels.regress_chunk(plan.cond, X, covariance)
+    assert bad == 0
 
 
 def _assert_same(a, b):
@@ -107,3 +122,76 @@ def test_regression_does_not_depend_on_the_thread_count(pose_truth, monkeypatch)
         numba.set_num_threads(before)
     np.testing.assert_array_equal(out[0].mean, out[1].mean)
     np.testing.assert_array_equal(out[0].covariance, out[1].covariance)
+
+
+def test_cos_sinc_matches_libm_over_many_quadrants():
+    from qgmm.kernels._regress_numba import HALF_SQ_MAX, cos_sinc
+
+    h = np.concatenate([[0.0, 1e-300, 1e-12, 1e-6], np.linspace(0.0, 40.0, 4001),
+                        np.arange(1, 64) * (np.pi / 4),  # the quadrant and branch edges
+                        np.geomspace(1e-3, np.sqrt(HALF_SQ_MAX), 500)])
+    h2 = h * h
+    got = np.array([cos_sinc(x) for x in h2])
+    h = np.sqrt(h2)  # the angle the kernel sees (h2 is rounded)
+    with np.errstate(invalid="ignore"):
+        sinc = np.where(h > 0, np.sin(h) / np.where(h > 0, h, 1.0), 1.0)
+    assert np.abs(got[:, 0] - np.cos(h)).max() <= 4e-16
+    assert np.abs(got[:, 1] - sinc).max() <= 4e-16
+
+
+def _coupled_model():
+    """t -> orientation with a strong coupling: the conditional rotation turns ``g`` rad per
+    unit of t, so queries over a wide t range need exp maps of many half-turns."""
+    space = Space(t=1, orientation="quaternion")
+    covs = []
+    for g in (np.array([2.0, 1.0, 0.5]), np.array([-0.3, 1.5, 1.0])):
+        v = np.r_[1.0, g]
+        covs.append(np.outer(v, v) + np.diag([0.0, 0.01, 0.01, 0.01]))
+    means = [np.r_[0.0, Q.from_rotvec(np.array([0.3, 0.0, 0.0]))],
+             np.r_[2.0, Q.from_rotvec(np.array([0.0, 2.0, 1.0]))]]
+    return make_model(space, [0.6, 0.4], means, covs)
+
+
+def test_large_conditional_rotations_equal_the_numpy_path():
+    model = _coupled_model()
+    t = np.linspace(-15.0, 17.0, 301)  # |u| up to ~40 rad: every quadrant of cos_sinc
+    for covariance in (True, False):
+        a, b = _both(model, {"t": t}, "orientation", covariance)
+        _assert_same(a, b)
+    # the scalar kernel (a few queries) too
+    _assert_same(*_both(model, {"t": t[::50]}, "orientation"))
+
+
+def test_astronomically_far_queries_use_the_numpy_path():
+    from qgmm.kernels import _numba_kernels
+    from qgmm.regression import _conditioner
+
+    model = _coupled_model()
+    t = np.r_[np.linspace(-1.0, 1.0, 40), 3e6]  # the last exp map is beyond cos_sinc's range
+    with qgmm.set_backend("numba"):
+        cond = _conditioner(model, ("t",), ("orientation",))
+        *_, bad = _numba_kernels.regress_chunk(cond, t[:, None], True)
+    assert bad == 1  # flagged by the kernel, so regress() computes the chunk with numpy
+    out = {}
+    for backend in ("numpy", "numba"):
+        with qgmm.set_backend(backend):
+            out[backend] = model.regress({"t": t}, "orientation")
+    a, b = out["numpy"], out["numba"]
+    _assert_same(a, b)
+    assert np.all(np.isfinite(b.mean)) and np.all(np.isfinite(b.covariance))
+
+
+@pytest.mark.parametrize("M", [1, 7, 8, 9, 31, 32, 33, 257])
+def test_batch_sizes_around_the_lane_and_few_query_limits(pose_truth, M):
+    rng = np.random.default_rng(M)
+    X, _ = pose_truth.sample(M, random_state=M)
+    X[rng.random(M) < 0.5, 3:] *= -1  # q and -q
+    P = X[:, :3] + rng.normal(scale=0.3, size=(M, 3))
+    _assert_same(*_both(pose_truth, {"position": P}, "orientation"))
+    _assert_same(*_both(pose_truth, {"orientation": X[:, 3:]}, "position", False))
+    # q and -q inputs give the same outputs
+    with qgmm.set_backend("numba"):
+        a = pose_truth.regress({"orientation": X[:, 3:]}, "position")
+        b = pose_truth.regress({"orientation": -X[:, 3:]}, "position")
+    np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.covariance, a.covariance, rtol=0, atol=1e-12)

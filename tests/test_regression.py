@@ -195,3 +195,65 @@ def test_covariance_matches_a_direct_reference_with_s3_transport(pose_truth):
         assert np.allclose(pred.covariance[i], total, rtol=1e-9, atol=1e-14)
     no_cov = model.regress({"position": P}, output="orientation", covariance=False)
     assert no_cov.covariance is None and np.array_equal(no_cov.mean, pred.mean)
+
+
+def _two_input_model():
+    space = Space(t=1, p=2, q="quaternion")
+    rng = np.random.default_rng(11)
+    means = [np.r_[rng.normal(size=3), Q.random(1, rng)[0]] for _ in range(3)]
+    covs = np.stack([random_spd(rng, 6, 0.2) for _ in range(3)])
+    return make_model(space, [0.5, 0.3, 0.2], np.array(means), covs)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_quick_and_validated_query_paths_agree(backend):
+    """float64 arrays of the expected shapes skip Space.validate; every other spelling of
+    the same queries goes through it: all give the same answer."""
+    import qgmm
+
+    if backend == "numba":
+        pytest.importorskip("numba")
+    model = _two_input_model()
+    rng = np.random.default_rng(12)
+    wide = rng.normal(size=(40, 5))
+    t, p = wide[:, 0], wide[:, 3:]  # non-contiguous views
+    with qgmm.set_backend(backend):
+        ref = model.regress({"t": t.copy(), "p": p.copy()}, "q")
+        for inputs in ({"t": t, "p": p}, {"t": t[:, None], "p": p},
+                       {"t": t.tolist(), "p": p.tolist()}, {"p": p, "t": t}):
+            got = model.regress(inputs, ["q"])
+            np.testing.assert_allclose(got.mean, ref.mean, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(got.covariance, ref.covariance, rtol=0, atol=1e-12)
+        ints = model.regress({"t": np.arange(3), "p": np.ones((3, 2), dtype=np.int32)}, "q")
+        floats = model.regress({"t": np.arange(3.0), "p": np.ones((3, 2))}, "q")
+        np.testing.assert_array_equal(ints.mean, floats.mean)
+        one = model.regress({"t": np.float64(t[5]), "p": p[5].copy()}, "q")
+        for spelling in ({"t": float(t[5]), "p": list(p[5])}, {"t": np.array(t[5]), "p": p[5]}):
+            again = model.regress(spelling, "q")
+            assert again.mean.shape == (4,) and again.covariance.shape == (3, 3)
+            np.testing.assert_allclose(again.mean, one.mean, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(one.mean, ref.mean[5], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("value, message", [
+    (np.array([0.1, np.nan, 0.0]), "non-finite"),
+    (np.array([0.1, np.inf, 0.0]), "non-finite"),
+    (np.zeros(2), r"shape \(N, 3\)"),
+    (np.zeros((0, 3)), "no samples"),
+    (np.zeros((2, 3, 1)), r"shape \(N, 3\)"),
+])
+def test_bad_queries_after_good_ones_still_get_clear_errors(pose_truth, value, message):
+    pose_truth.regress({"position": np.zeros(3)}, "orientation")  # names and conditioner cached
+    with pytest.raises(ValueError, match=message):
+        pose_truth.regress({"position": value}, "orientation")
+
+
+def test_cached_requests_follow_parameter_changes(pose_truth):
+    X, _ = pose_truth.sample(600, random_state=3)
+    model = QGMM(pose_truth.space, 2, max_iter=5, random_state=0).fit(X[:300])
+    P = X[:7, :3]
+    model.regress({"position": P}, "orientation")
+    model.fit(X[300:])  # new parameters, new version_
+    fresh = QGMM(pose_truth.space, 2, max_iter=5, random_state=0).fit(X[300:])
+    np.testing.assert_array_equal(model.regress({"position": P}, "orientation").mean,
+                                  fresh.regress({"position": P}, "orientation").mean)

@@ -173,7 +173,7 @@ def cos_sinc(h2):
     return ch, (sp if n == 0.0 else sh / h)
 
 
-@njit(**_SERIAL)
+@njit(inline="always", **_SERIAL)
 def _rotvec_scale(rw, rx, ry, rz):
     """``s`` with ``2 log(sign(w) r) = s (rx, ry, rz)`` (``tangent.rotvec_into``'s rule)."""
     vn = math.sqrt(rx * rx + ry * ry + rz * rz)
