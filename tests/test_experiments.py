@@ -64,21 +64,88 @@ def test_rotation_paths_cross_the_sign_flip_and_noise_level():
     assert noise.mean() == pytest.approx(2.0 * 2.0 * np.sqrt(2 / np.pi), rel=0.03)
 
 
-def test_unreachable_poses_are_far_from_the_reference():
+def test_distance_filter_against_brute_force():
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
     ref_p = rng.uniform(-0.5, 0.5, (4000, 3))
     ref_q = quat.random(4000, rng)
     tree = cKDTree(ref_p)
-    box = reachable.make_negatives("box", 300, ref_p, ref_p[:100], tree, ref_q, rng)
-    d = np.linalg.norm(box[:, None, :3] - ref_p[None], axis=2)
-    assert box.shape == (300, 7) and d.min() >= reachable.RADIUS
-    ori = reachable.make_negatives("orientation", 200, ref_p, ref_p[:100], tree, ref_q, rng)
-    d = np.linalg.norm(ori[:, None, :3] - ref_p[None], axis=2)
-    ang = np.rad2deg(quat.angle(ori[:, None, 3:], ref_q[None]))
-    assert not np.any((d < reachable.RADIUS) & (ang < reachable.ANGLE_DEG))
-    assert np.isin(ori[:, :3], ref_p[:100]).all(axis=1).all()  # at reachable positions
+    X = np.column_stack([rng.uniform(-0.5, 0.5, (600, 3)), quat.random(600, rng)])
+    d = np.linalg.norm(X[:, None, :3] - ref_p[None], axis=2)
+    ang = np.rad2deg(quat.angle(X[:, None, 3:], ref_q[None]))
+    box = reachable.filter_unreachable("box", X, tree, ref_q)
+    np.testing.assert_array_equal(box, ~(d < reachable.RADIUS).any(axis=1))
+    ori = reachable.filter_unreachable("orientation", X, tree, ref_q)
+    near = (d < reachable.RADIUS) & (ang < reachable.ANGLE_DEG)
+    np.testing.assert_array_equal(ori, ~near.any(axis=1))
+    assert box.any() and not box.all() and ori.any() and not ori.all()
+
+
+class _HalfSpaceRobot:
+    """Stands in for Robot.ik: reaches exactly the poses with x > 0."""
+
+    def ik(self, P, Q, **kwargs):
+        from types import SimpleNamespace
+
+        assert kwargs["position_tol"] == 2e-3 and kwargs["angle_tol"] == 2.0
+        return SimpleNamespace(success=np.asarray(P)[:, 0] > 0.0)
+
+
+def test_negatives_are_the_candidates_ik_does_not_reach():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(1)
+    ref_p = rng.uniform(-0.5, 0.5, (3000, 3))
+    ref_q = quat.random(3000, rng)
+    tree = cKDTree(ref_p)
+    held_p = ref_p[:200]
+    for kind in reachable.KINDS:
+        neg, filt, info = reachable.make_negatives(
+            kind, 300, ref_p, held_p, _HalfSpaceRobot(), np.random.default_rng(2),
+            np.random.default_rng(3), tree, ref_q)
+        assert neg.shape == (300, 7) and np.all(neg[:, 0] <= 0.0)
+        np.testing.assert_allclose(np.linalg.norm(neg[:, 3:], axis=1), 1.0, atol=1e-12)
+        if kind == "orientation":
+            assert np.isin(neg[:, :3], held_p).all()  # at reachable positions
+        else:
+            assert np.all(neg[:, :3] >= ref_p.min(0)) and np.all(neg[:, :3] <= ref_p.max(0))
+        # One batch of candidates here; drawn again from the same seed and labelled by hand.
+        m = int(np.ceil(1.1 * 300 / 0.5)) + 32
+        assert info["candidates"] == m
+        X = reachable.candidates(kind, m, ref_p, held_p, np.random.default_rng(2))
+        ok, far = X[:, 0] > 0.0, reachable.filter_unreachable(kind, X, tree, ref_q)
+        np.testing.assert_array_equal(neg, X[~ok][:300])
+        np.testing.assert_array_equal(filt, X[far][:300])
+        assert info["ik_reachable"] == ok.sum() and info["filter_unreachable"] == far.sum()
+        assert info["filter_wrong"] == (far & ok).sum() > 0
+        assert info["filter_missed"] == (~far & ~ok).sum()
+
+    class Everywhere:
+        def ik(self, P, Q, **kwargs):
+            from types import SimpleNamespace
+            return SimpleNamespace(success=np.ones(len(P), bool))
+
+    with pytest.raises(RuntimeError, match="could not make 10 'box' unreachable poses"):
+        reachable.make_negatives("box", 10, ref_p, held_p, Everywhere(),
+                                 np.random.default_rng(0), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="kind must be"):
+        reachable.candidates("sphere", 3, ref_p, held_p, rng)
+
+
+def test_ik_labels_on_the_bundled_arm():
+    robot, sample, _ = reachable.load_arm()
+    rng = np.random.default_rng(4)
+    P, Q = sample(400, rng)
+    # Poses of random joint vectors are reachable (IK's false failures: ~1e-4 with 8 starts).
+    assert reachable.ik_reachable(robot, P, Q, np.random.default_rng(5)).all()
+    neg, _, info = reachable.make_negatives("orientation", 60, P, P, robot, rng,
+                                            np.random.default_rng(6))
+    assert neg.shape == (60, 7) and info["ik_reachable"] > 0
+    # Unreachable stays unreachable with twice the starts and other random starts.
+    again = robot.ik(neg[:, :3], neg[:, 3:], n_starts=16, random_state=7,
+                     position_tol=reachable.POSITION_TOL, angle_tol=reachable.ANGLE_TOL)
+    assert not again.success.any()
 
 
 def test_neighbour_searches_do_not_depend_on_chunking(monkeypatch):
@@ -166,24 +233,33 @@ def test_rotation_qgmm_needs_fewer_components(rotation_run):
 def reachable_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reachable")
     result = run_experiment("reachable", quick=True, out=out, quiet=True)
-    return out, {r["family"]: r for r in result.summary["rows"]}
+    return out, result
 
 
 def test_reachable_report_and_auc(reachable_run):
-    out, rows = reachable_run
+    out, result = reachable_run
+    rows = {r["family"]: r for r in result.summary["rows"]}
     assert (out / "reachable.md").stat().st_size > 0 and (out / "reachable.png").stat().st_size > 0
-    assert (out / "reachable_summary.csv").exists()
+    assert (out / "reachable_summary.csv").exists() and (out / "reachable_labels.csv").exists()
     q, raw, tr = rows[QGMM_], rows[RAW], rows[TR]
-    # Quick runs over 5 seeds: QGMM's AUCs are the highest by >= 0.016 (box, vs raw)
-    # and >= 0.016 / 0.043 (orientation, vs raw / TRGMM).
-    assert q["auc_box"] > 0.98 and q["auc_box"] > raw["auc_box"] + 0.008
-    assert raw["auc_box"] > tr["auc_box"]
-    assert q["auc_orientation"] > raw["auc_orientation"] + 0.005
-    assert q["auc_orientation"] > tr["auc_orientation"] + 0.02
-    assert min(r["auc_orientation"] for r in rows.values()) > 0.55  # all better than chance
-    # Orientation regressed from position lands nearer to a reachable orientation (5 seeds:
-    # QGMM 28-30° median, raw 37-38°, TRGMM 39-41°).
+    # Quick runs over 5 seeds, IK-unreachable negatives: QGMM's AUCs are the highest, by
+    # >= 0.025 (box, vs raw) and >= 0.037 / 0.105 (orientation, vs raw / TRGMM).
+    assert q["auc_box"] > 0.96 and q["auc_box"] > raw["auc_box"] + 0.012
+    assert raw["auc_box"] > tr["auc_box"] + 0.01
+    assert q["auc_orientation"] > raw["auc_orientation"] + 0.02
+    assert q["auc_orientation"] > tr["auc_orientation"] + 0.06
+    assert min(r["auc_orientation"] for r in rows.values()) > 0.7  # all better than chance
+    # Poses of regressed orientations at held-out positions that IK reaches (5 seeds: QGMM
+    # 84-94 %, raw 82-88 %, TRGMM 75-82 %); a random orientation is reached 66 % of the time.
+    assert q["pred_reachable"] > 0.8 and min(r["pred_reachable"] for r in rows.values()) > 0.7
+    # Earlier protocol's metric: the regressed orientation lands nearer to a reference
+    # orientation (5 seeds: QGMM 28-30° median, raw 37-38°, TRGMM 39-41°).
     assert q["near"] + 4.0 < min(raw["near"], tr["near"])
+    # IK missed none of 1000 held-out reachable poses in 5 seeds (8 starts); the distance
+    # filter called 59 % of the orientation candidates that IK reaches unreachable.
+    assert result.summary["ik_false_failures"] < 0.005
+    lab = result.summary["labels"][0]["orientation"]
+    assert lab["filter_wrong"] > 0.3 * lab["filter_unreachable"]
 
 
 @pytest.fixture(scope="module")
