@@ -82,14 +82,14 @@ def test_distance_filter_against_brute_force():
     assert box.any() and not box.all() and ori.any() and not ori.all()
 
 
-class _HalfSpaceRobot:
-    """Stands in for Robot.ik: reaches exactly the poses with x > 0."""
+class _SlabRobot:
+    """Stands in for Robot.ik: reaches exactly the poses with x > 0.45."""
 
     def ik(self, P, Q, **kwargs):
         from types import SimpleNamespace
 
         assert kwargs["position_tol"] == 2e-3 and kwargs["angle_tol"] == 2.0
-        return SimpleNamespace(success=np.asarray(P)[:, 0] > 0.0)
+        return SimpleNamespace(success=np.asarray(P)[:, 0] > 0.45)
 
 
 def test_negatives_are_the_candidates_ik_does_not_reach():
@@ -102,19 +102,19 @@ def test_negatives_are_the_candidates_ik_does_not_reach():
     held_p = ref_p[:200]
     for kind in reachable.KINDS:
         neg, filt, info = reachable.make_negatives(
-            kind, 300, ref_p, held_p, _HalfSpaceRobot(), np.random.default_rng(2),
+            kind, 300, ref_p, held_p, _SlabRobot(), np.random.default_rng(2),
             np.random.default_rng(3), tree, ref_q)
-        assert neg.shape == (300, 7) and np.all(neg[:, 0] <= 0.0)
+        assert neg.shape == (300, 7) and np.all(neg[:, 0] <= 0.45)
         np.testing.assert_allclose(np.linalg.norm(neg[:, 3:], axis=1), 1.0, atol=1e-12)
         if kind == "orientation":
             assert np.isin(neg[:, :3], held_p).all()  # at reachable positions
         else:
             assert np.all(neg[:, :3] >= ref_p.min(0)) and np.all(neg[:, :3] <= ref_p.max(0))
         # One batch of candidates here; drawn again from the same seed and labelled by hand.
-        m = int(np.ceil(1.1 * 300 / 0.5)) + 32
+        m = int(np.ceil(1.1 * 300)) + 32
         assert info["candidates"] == m
         X = reachable.candidates(kind, m, ref_p, held_p, np.random.default_rng(2))
-        ok, far = X[:, 0] > 0.0, reachable.filter_unreachable(kind, X, tree, ref_q)
+        ok, far = X[:, 0] > 0.45, reachable.filter_unreachable(kind, X, tree, ref_q)
         np.testing.assert_array_equal(neg, X[~ok][:300])
         np.testing.assert_array_equal(filt, X[far][:300])
         assert info["ik_reachable"] == ok.sum() and info["filter_unreachable"] == far.sum()
@@ -243,7 +243,7 @@ def test_reachable_report_and_auc(reachable_run):
     assert (out / "reachable_summary.csv").exists() and (out / "reachable_labels.csv").exists()
     q, raw, tr = rows[QGMM_], rows[RAW], rows[TR]
     # Quick runs over 5 seeds, IK-unreachable negatives: QGMM's AUCs are the highest, by
-    # >= 0.025 (box, vs raw) and >= 0.037 / 0.105 (orientation, vs raw / TRGMM).
+    # >= 0.027 (box, vs raw) and >= 0.041 / 0.097 (orientation, vs raw / TRGMM).
     assert q["auc_box"] > 0.96 and q["auc_box"] > raw["auc_box"] + 0.012
     assert raw["auc_box"] > tr["auc_box"] + 0.01
     assert q["auc_orientation"] > raw["auc_orientation"] + 0.02
@@ -255,7 +255,7 @@ def test_reachable_report_and_auc(reachable_run):
     # Earlier protocol's metric: the regressed orientation lands nearer to a reference
     # orientation (5 seeds: QGMM 28-30° median, raw 37-38°, TRGMM 39-41°).
     assert q["near"] + 4.0 < min(raw["near"], tr["near"])
-    # IK missed none of 1000 held-out reachable poses in 5 seeds (8 starts); the distance
+    # IK missed 2 of 5 x 1000 held-out reachable poses in 5 seeds (8 starts); the distance
     # filter called 59 % of the orientation candidates that IK reaches unreachable.
     assert result.summary["ik_false_failures"] < 0.005
     lab = result.summary["labels"][0]["orientation"]

@@ -189,8 +189,9 @@ def make_negatives(kind: str, count: int, train_p: np.ndarray, held_p: np.ndarra
                    ) -> tuple[np.ndarray, np.ndarray | None, dict]:
     """``count`` IK-unreachable poses of ``kind`` (module docs), and how the filter labels them.
 
-    Candidates (:func:`candidates`) are drawn in batches sized from the
-    unreachable share seen so far and labelled by :func:`ik_reachable` until
+    Candidates (:func:`candidates`) are drawn in batches (the first of
+    ``1.1 count + 32``, the next sized from the unreachable share seen so far)
+    and labelled by :func:`ik_reachable` until
     ``count`` of them are unreachable (a RuntimeError after
     ``MAX_CANDIDATES_PER_NEGATIVE * count`` candidates).
 
@@ -208,7 +209,7 @@ def make_negatives(kind: str, count: int, train_p: np.ndarray, held_p: np.ndarra
     info: dict[str, float] = dict.fromkeys(keys, 0)
     info["ik_seconds"] = 0.0
     negs, filt = [], []
-    have, share = 0, 0.5
+    have, share = 0, 1.0  # the first batch (1.1 count) measures the unreachable share
     while have < count:
         if info["candidates"] >= MAX_CANDIDATES_PER_NEGATIVE * count:
             raise RuntimeError(f"could not make {count} {kind!r} unreachable poses from "
