@@ -70,13 +70,13 @@ class IKResult:
     """
 
     q: Array
-    success: NDArray[np.bool_]
-    position_error: Array
-    angle_error: Array
-    iterations: NDArray[np.int64]
+    success: NDArray[np.bool_] | bool
+    position_error: Array | float
+    angle_error: Array | float
+    iterations: NDArray[np.int64] | int
 
     @property
-    def position_error_mm(self) -> Array:
+    def position_error_mm(self) -> Array | float:
         """``position_error`` in millimetres."""
         return self.position_error * 1e3
 
@@ -369,6 +369,7 @@ def solve(chain: _Chain, limits: Array, wrap: NDArray[np.bool_], target_p: Array
     q_out, ok = X[best], done[best]
     p_out, a_out = perr[best], aerr[best]
     older = ~ok & (best_cost < cost[best])  # a configuration abandoned by a restart was better
-    q_out[older], p_out[older], a_out[older] = best_q[older], *best_err[older].T
+    q_out[older] = best_q[older]
+    p_out[older], a_out[older] = best_err[older, 0], best_err[older, 1]
     return IKResult(q=q_out, success=ok, position_error=p_out,
                     angle_error=np.degrees(a_out), iterations=iters[best])

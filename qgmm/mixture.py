@@ -316,7 +316,7 @@ class QGMM:
             a.flags.writeable = False
         # one assignment: a reader in another thread sees the old or the new set, never a mix
         self._fitted = (*arrays, next(_VERSIONS))
-        self._conditioners = {}
+        self._conditioners: dict[Any, Any] = {}
 
     def _fitted_part(self, index: int):
         try:
@@ -962,9 +962,9 @@ def _check_parameters(space: Space, weights: Array, means, covariances, covarian
         # Singular to rounding (a fit with reg_covar=0 on degenerate data) is loaded with
         # the diagonal loading and warning of gaussian.precision_cholesky; indefinite is not.
         eig = np.linalg.eigvalsh(covs)
-        bad = np.flatnonzero(eig[:, 0] < -1e-12 * np.maximum(eig[:, -1], 0.0))
-        if bad.size or np.any(eig[:, -1] <= 0):
-            k = int(bad[0]) if bad.size else int(np.argmin(eig[:, -1]))
+        indefinite = np.flatnonzero(eig[:, 0] < -1e-12 * np.maximum(eig[:, -1], 0.0))
+        if indefinite.size or np.any(eig[:, -1] <= 0):
+            k = int(indefinite[0]) if indefinite.size else int(np.argmin(eig[:, -1]))
             raise ValueError(f"covariances[{k}] is not positive definite (smallest eigenvalue "
                              f"{eig[k, 0]:.3g})") from None
     return weights, means, covs

@@ -48,6 +48,7 @@ from __future__ import annotations
 import hashlib
 import weakref
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +56,9 @@ from numpy.typing import ArrayLike, NDArray
 from . import gaussian
 from . import quaternion as quat
 from .tangent import exp_at, log_from
+
+if TYPE_CHECKING:
+    from .mixture import QGMM
 
 __all__ = ["reachable_grasps", "reach_threshold", "ReachableGrasps"]
 
@@ -99,7 +103,7 @@ class ReachableGrasps:
     best_refined: bool
     threshold: float
     overlap: float
-    grasp_model: object
+    grasp_model: QGMM
     n_samples: int
 
 

@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -128,7 +129,7 @@ class Robot:
             twice = sorted({n for n in names if names.count(n) > 1})
             raise ValueError(f"{self.source}: joints {twice} are defined more than once")
         links = set(self.link_names)
-        self._parent: dict[str, object] = {}  # child link -> joint
+        self._parent: dict[str, Any] = {}  # child link -> yourdfpy joint
         for j in robot.joints:
             if j.parent not in links or j.child not in links:
                 missing = j.parent if j.parent not in links else j.child
@@ -729,6 +730,8 @@ class Robot:
         bank = self._banks.get(link)
         if bank is None:
             data = self.sample_reachable(size, link=link, rng=0)
+            assert data.joints is not None and data.positions is not None \
+                and data.quaternions is not None  # sample_reachable fills them all
             bank = SeedBank(data.joints, data.positions, data.quaternions,
                             orientation_length(data.positions))
             self._banks[link] = bank

@@ -117,6 +117,7 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
         grasp_model = QGMM(SPACE, GRASP_K, random_state=seed, **cfg["fit"]).fit(
             grasps.to_array(SPACE))
         P, Q = object_poses(cfg["poses"], rng)
+        assert grasps.positions is not None and grasps.quaternions is not None
         pick = np.stack([rng.choice(len(grasps), cfg["grasps"], replace=False)
                          for _ in range(cfg["poses"])])
         world = np.stack([move(grasps.positions[pick[i]], grasps.quaternions[pick[i]], P[i], Q[i])
