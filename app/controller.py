@@ -147,6 +147,20 @@ class App:
 
         self.tab(ModelTab).request_fit(client)
 
+    def change_settings(self, event: Any, **changes: Any) -> None:
+        from .tabs.model import ModelTab
+
+        if self.is_quiet():
+            return
+        client = getattr(event, "client", None)
+        try:
+            self.state.update_settings(**changes)
+        except ValueError as exc:
+            self.notify("Bad setting", str(exc), client)
+            return
+        if self.tab(ModelTab).auto_refit:
+            self.request_fit(client)
+
     def _unexpected_error(self, label: str, exc: BaseException) -> None:
         self.notify(f"{label} failed", f"{type(exc).__name__}: {exc}")
         self.set_activity("")

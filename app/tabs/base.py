@@ -62,6 +62,10 @@ class AppContext(Protocol):
     def request_fit(self, client: Any = None) -> None:
         """Fit with the current settings in the worker (cancels a running job)."""
 
+    def change_settings(self, event: Any, **changes: Any) -> None:
+        """A fit setting changed in the GUI (``event``: viser's): apply ``changes``, refit
+        when Auto refit is on; a bad value is a notification and changes nothing."""
+
     def tab(self, kind: type[T]) -> T:
         """Another tab, by its class."""
 

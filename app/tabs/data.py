@@ -65,23 +65,9 @@ class DataTab(Tab):
 
         @self.fit_samples.on_update
         def _(event: Any) -> None:
-            self._setting(event, max_fit_samples=max(int(self.fit_samples.value), 1))
+            self.app.change_settings(event, max_fit_samples=max(int(self.fit_samples.value), 1))
 
     # ----------------------------------------------------------- handlers
-    def _setting(self, event: Any, **changes: Any) -> None:
-        app = self.app
-        if app.is_quiet():
-            return
-        try:
-            app.state.update_settings(**changes)
-        except ValueError as exc:
-            app.notify("Bad setting", str(exc), getattr(event, "client", None))
-            return
-        from .model import ModelTab
-
-        if app.tab(ModelTab).auto_refit:
-            app.request_fit(getattr(event, "client", None))
-
     def _on_variables(self, event: Any) -> None:
         if self.app.is_quiet():
             return
@@ -92,7 +78,7 @@ class DataTab(Tab):
             with self.app.quietly():
                 event.target.value = True
             return
-        self._setting(event, variables=chosen)
+        self.app.change_settings(event, variables=chosen)
 
     def _on_robot_change(self, event: Any) -> None:
         app = self.app

@@ -29,24 +29,25 @@ class ModelTab(Tab):
 
     def build(self, gui: Any) -> None:
         s = self.app.state.settings
+        change = self.app.change_settings
         self.components = gui.add_slider("Components", 1, MAX_COMPONENTS, 1, s.n_components)
-        self.components.on_update(lambda e: self._setting(e, n_components=int(
+        self.components.on_update(lambda e: change(e, n_components=int(
             self.components.value)))
         self.covariance = gui.add_dropdown("Covariance", COVARIANCE_TYPES,
                                            initial_value=s.covariance_type)
-        self.covariance.on_update(lambda e: self._setting(e, covariance_type=str(
+        self.covariance.on_update(lambda e: change(e, covariance_type=str(
             self.covariance.value)))
         self.regularisation = gui.add_dropdown(
             "Regularisation", REG_CHOICES, initial_value=_reg_label(s.reg_covar),
             hint="reg_covar added to every covariance (m², rad²)")
-        self.regularisation.on_update(lambda e: self._setting(e, reg_covar=float(
+        self.regularisation.on_update(lambda e: change(e, reg_covar=float(
             self.regularisation.value)))
         self.max_iter = gui.add_slider("Max iterations", 5, 2000, 5, s.max_iter,
                                        hint="EM stops here if it has not converged; Continue "
                                             "runs that many more")
-        self.max_iter.on_update(lambda e: self._setting(e, max_iter=int(self.max_iter.value)))
+        self.max_iter.on_update(lambda e: change(e, max_iter=int(self.max_iter.value)))
         self.restarts = gui.add_slider("Restarts", 1, 10, 1, s.n_init)
-        self.restarts.on_update(lambda e: self._setting(e, n_init=int(self.restarts.value)))
+        self.restarts.on_update(lambda e: change(e, n_init=int(self.restarts.value)))
         self.fit = gui.add_button("Fit", icon=viser.Icon.PLAYER_PLAY, color="blue")
         self.fit.on_click(lambda e: self.request_fit(e.client))
         self.resume = gui.add_button("Continue", icon=viser.Icon.PLAYER_TRACK_NEXT,
@@ -76,18 +77,6 @@ class ModelTab(Tab):
         return bool(self.auto.value)
 
     # ----------------------------------------------------------- handlers
-    def _setting(self, event: Any, **changes: Any) -> None:
-        app = self.app
-        if app.is_quiet():
-            return
-        try:
-            app.state.update_settings(**changes)
-        except ValueError as exc:
-            app.notify("Bad setting", str(exc), getattr(event, "client", None))
-            return
-        if self.auto_refit:
-            self.request_fit(getattr(event, "client", None))
-
     def _on_stop(self, event: Any) -> None:
         app = self.app
         running = app.worker.running
