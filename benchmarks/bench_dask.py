@@ -229,18 +229,24 @@ def part_store(args) -> str:
     from qgmm.distributed import from_npz_folder
 
     n, K, block, iters = args.store_n, args.k, args.store_block, args.store_iters
-    root = Path(tempfile.mkdtemp(prefix="qgmm_store_", dir=args.tmp))
+    reuse = args.store is not None and any(Path(args.store).glob("part*.npz"))
+    root = Path(args.store) if args.store is not None else \
+        Path(tempfile.mkdtemp(prefix="qgmm_store_", dir=args.tmp))
+    root.mkdir(parents=True, exist_ok=True)
     loads = [load1()]
     try:
         t0 = time.perf_counter()
-        for i, rows in enumerate(block_sizes(n, block)):
-            np.savez(root / f"part{i:05d}.npz", X=pose_block(i, rows, seed=1))
+        if not reuse:  # the same files as an earlier run with the same --store-n/--store-block
+            for i, rows in enumerate(block_sizes(n, block)):
+                np.savez(root / f"part{i:05d}.npz", X=pose_block(i, rows, seed=1))
         gen = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in root.glob("*.npz")) / 2**30
         loads.append(load1())
         lc, client = cluster(args.workers)
         with lc, client:
             X = from_npz_folder(root, SPACE)
+            if X.shape[0] != n:
+                raise SystemExit(f"{root} holds {X.shape[0]} poses, not --store-n {n}")
             stamps = Stamps()
             model = QGMM(SPACE, K, max_iter=iters, tol=0.0, random_state=0)
             t0 = time.perf_counter()
@@ -251,12 +257,13 @@ def part_store(args) -> str:
             loads.append(load1())
             rss = worker_peak_rss(client)
     finally:
-        if not args.keep_store:
+        if not args.keep_store and args.store is None:
             shutil.rmtree(root, ignore_errors=True)
     first = stamps.times[0] - t0
     per_iter = stamps.per_iteration()
     rows = [[fmt_n(n), f"{len(block_sizes(n, block))} x {fmt_n(block)}", f"{size:.2f}",
-             f"{gen:.0f}", f"{first:.0f}", f"{per_iter:.0f}", f"{total:.0f}",
+             "(reused)" if reuse else f"{gen:.0f}", f"{first:.0f}", f"{per_iter:.0f}",
+             f"{total:.0f}",
              " / ".join(f"{r:.2f}" for r in rss), f"{peak_rss_bytes() / 2**30:.2f}"]]
     return "\n".join([
         f"### {fmt_n(n)} poses from an NPZ folder on disk, K = {K}, {args.workers} worker "
@@ -336,6 +343,9 @@ def main() -> None:
     parser.add_argument("--store-iters", type=int, default=2)
     parser.add_argument("--tmp", default=None, help="where part 2 writes its store")
     parser.add_argument("--keep-store", action="store_true")
+    parser.add_argument("--store", default=None,
+                        help="part 2's folder: written if it has no part*.npz, else reused "
+                             "(it must then hold --store-n poses); never deleted")
     parser.add_argument("--no-malloc", action="store_true", help="skip the malloc comparison")
     parser.add_argument("--overhead-only", action="store_true",
                         help="part 1: only the scheduler overhead on tiny blocks")
