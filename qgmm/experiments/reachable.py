@@ -199,7 +199,7 @@ def make_negatives(kind: str, count: int, train_p: np.ndarray, held_p: np.ndarra
     -------
     negatives : (count, 7) poses IK did not reach.
     filtered : (<= count, 7) the candidates the earlier distance filter calls
-        unreachable (None without ``tree``).
+        unreachable (None without ``tree`` and ``ref_q``).
     info : counts over all labelled candidates: ``candidates``, ``ik_reachable``,
         ``filter_unreachable``, ``filter_wrong`` (filter: unreachable, IK:
         reachable), ``filter_missed`` (filter: reachable, IK: unreachable);
@@ -224,7 +224,7 @@ def make_negatives(kind: str, count: int, train_p: np.ndarray, held_p: np.ndarra
         have += int((~ok).sum())
         info["candidates"] += m
         info["ik_reachable"] += int(ok.sum())
-        if tree is not None:
+        if tree is not None and ref_q is not None:
             far = filter_unreachable(kind, X, tree, ref_q)
             filt.append(X[far])
             info["filter_unreachable"] += int(far.sum())
@@ -232,7 +232,7 @@ def make_negatives(kind: str, count: int, train_p: np.ndarray, held_p: np.ndarra
             info["filter_missed"] += int((~far & ~ok).sum())
         share = max((info["candidates"] - info["ik_reachable"]) / info["candidates"],
                     1.0 / MAX_CANDIDATES_PER_NEGATIVE)
-    filtered = np.concatenate(filt)[:count] if tree is not None else None
+    filtered = np.concatenate(filt)[:count] if filt else None
     return np.concatenate(negs)[:count], filtered, info
 
 
