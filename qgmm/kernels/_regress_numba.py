@@ -21,7 +21,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._em_numba import LOG_2PI, atan_nonneg, exp_nonpos
+from . import _em_numba as em  # Cephes' atan coefficients
+from ._em_numba import LOG_2PI, exp_nonpos
 
 _SERIAL = {"cache": True, "fastmath": False, "error_model": "numpy", "nogil": True}
 _PARALLEL = {**_SERIAL, "parallel": True}
@@ -175,10 +176,27 @@ def cos_sinc(h2):
 
 @njit(inline="always", **_SERIAL)
 def _rotvec_scale(rw, rx, ry, rz):
-    """``s`` with ``2 log(sign(w) r) = s (rx, ry, rz)`` (``tangent.rotvec_into``'s rule)."""
+    """``s`` with ``2 log(sign(w) r) = s (rx, ry, rz)`` (``tangent.rotvec_into``'s rule).
+
+    ``s = 2 atan(|v| / |w|) / |v|`` with Cephes' atan (``atan_nonneg``), its range
+    reduction and final divisions folded into two divisions (of four).
+    """
     vn = math.sqrt(rx * rx + ry * ry + rz * rz)
+    aw = abs(rw)
     sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))  # w = ±0
-    return math.copysign(2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300), sw)
+    big = vn > em._T3P8 * aw  # |v| / |w| > tan(3 pi / 8)
+    mid = vn > 0.66 * aw
+    num = -aw if big else (vn - aw if mid else vn)
+    den = vn if big else (vn + aw if mid else aw)
+    base = 0.5 * math.pi + em._MOREBITS if big else (
+        0.25 * math.pi + 0.5 * em._MOREBITS if mid else 0.0)
+    xr = num / den
+    z = xr * xr
+    p = (((em._P0 * z + em._P1) * z + em._P2) * z + em._P3) * z + em._P4
+    q = ((((z + em._Q0) * z + em._Q1) * z + em._Q2) * z + em._Q3) * z + em._Q4
+    # atan = base + xr + xr z p / q, over |v|
+    s = 2.0 * ((base + xr) * q + xr * (z * p)) / (q * max(vn, 1e-300))
+    return math.copysign(s, sw)
 
 
 @njit(inline="always", **_SERIAL)
@@ -407,6 +425,8 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
     if not want_cov:
         return bad
     # 4. covariance at the blend: Σ_k h_k (A_k S_k A_kᵀ + d_k d_kᵀ) (upper triangle)
+    if out_kinds.shape[0] == 1 and out_kinds[0] == 1:
+        return _one_quaternion_covariance(m0, nb, logp, Y, mb, cond_cov, acc, cov, log_density)
     for i in range(t_out):
         for j in range(t_out):
             for b in range(LANES):
@@ -479,6 +499,70 @@ def _block(X, m0, nb, in_kinds, in_aoff, in_toff, in_dims, means_in, prec, log_d
                 cov[m0 + b, i, j] = C[i, j, b]
                 cov[m0 + b, j, i] = C[i, j, b]
                 ok = ok and math.isfinite(C[i, j, b])
+        bad += 0 if ok else 1
+    return bad
+
+
+@njit(**_SERIAL)
+def _one_quaternion_covariance(m0, nb, logp, Y, mb, cond_cov, acc, cov, log_density):
+    """Step 4 of ``_block`` when the output is one quaternion, in registers: the same
+    operations in the same order as the general loops (identical results), without the
+    scratch rows for ``d``, ``A`` and ``A S``. Returns the number of non-finite rows."""
+    for r in range(6):
+        for b in range(LANES):
+            acc[r, b] = 0.0
+    for k in range(logp.shape[0]):
+        s00, s01, s02 = cond_cov[k, 0, 0], cond_cov[k, 0, 1], cond_cov[k, 0, 2]
+        s10, s11, s12 = cond_cov[k, 1, 0], cond_cov[k, 1, 1], cond_cov[k, 1, 2]
+        s20, s21, s22 = cond_cov[k, 2, 0], cond_cov[k, 2, 1], cond_cov[k, 2, 2]
+        for b in range(LANES):
+            bw, bx, by, bz = mb[0, b], mb[1, b], mb[2, b], mb[3, b]
+            qw, qx, qy, qz = Y[k, 0, b], Y[k, 1, b], Y[k, 2, b], Y[k, 3, b]
+            rw = qw * bw + qx * bx + qy * by + qz * bz
+            rx = -qw * bx + qx * bw - qy * bz + qz * by
+            ry = -qw * by + qx * bz + qy * bw - qz * bx
+            rz = -qw * bz - qx * by + qy * bx + qz * bw
+            s = _rotvec_scale(rw, rx, ry, rz)
+            d0, d1, d2 = rx * s, ry * s, rz * s
+            aw = abs(rw)
+            f = 1.0 / (1.0 + aw)
+            sg = -1.0 if s < 0.0 else 1.0
+            u0, u1, u2 = rx * sg, ry * sg, rz * sg
+            a00 = u0 * (u0 * f) + aw
+            a11 = u1 * (u1 * f) + aw
+            a22 = u2 * (u2 * f) + aw
+            p01, p12, p20 = u0 * (u1 * f), u1 * (u2 * f), u2 * (u0 * f)
+            a01, a10 = p01 + u2, p01 - u2
+            a12, a21 = p12 + u0, p12 - u0
+            a20, a02 = p20 + u1, p20 - u1
+            t00 = ((0.0 + a00 * s00) + a01 * s10) + a02 * s20
+            t01 = ((0.0 + a00 * s01) + a01 * s11) + a02 * s21
+            t02 = ((0.0 + a00 * s02) + a01 * s12) + a02 * s22
+            t10 = ((0.0 + a10 * s00) + a11 * s10) + a12 * s20
+            t11 = ((0.0 + a10 * s01) + a11 * s11) + a12 * s21
+            t12 = ((0.0 + a10 * s02) + a11 * s12) + a12 * s22
+            t20 = ((0.0 + a20 * s00) + a21 * s10) + a22 * s20
+            t21 = ((0.0 + a20 * s01) + a21 * s11) + a22 * s21
+            t22 = ((0.0 + a20 * s02) + a21 * s12) + a22 * s22
+            h = logp[k, b]
+            acc[0, b] += h * (((d0 * d0 + t00 * a00) + t01 * a01) + t02 * a02)
+            acc[1, b] += h * (((d0 * d1 + t00 * a10) + t01 * a11) + t02 * a12)
+            acc[2, b] += h * (((d0 * d2 + t00 * a20) + t01 * a21) + t02 * a22)
+            acc[3, b] += h * (((d1 * d1 + t10 * a10) + t11 * a11) + t12 * a12)
+            acc[4, b] += h * (((d1 * d2 + t10 * a20) + t11 * a21) + t12 * a22)
+            acc[5, b] += h * (((d2 * d2 + t20 * a20) + t21 * a21) + t22 * a22)
+    bad = 0
+    for b in range(nb):
+        ok = math.isfinite(log_density[m0 + b])
+        for c in range(4):
+            ok = ok and math.isfinite(mb[c, b])
+        r = 0
+        for i in range(3):
+            for j in range(i, 3):
+                cov[m0 + b, i, j] = acc[r, b]
+                cov[m0 + b, j, i] = acc[r, b]
+                ok = ok and math.isfinite(acc[r, b])
+                r += 1
         bad += 0 if ok else 1
     return bad
 
