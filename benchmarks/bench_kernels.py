@@ -134,7 +134,31 @@ def _latency(fn, calls):
     return float(np.median(times))
 
 
+def _alternating(fns, repeats, calls=1):
+    """Median wall and thread-CPU seconds per call of each ``{backend: fn}``, the backends
+    taking turns (``calls`` calls per turn), so that a load change hits both alike."""
+    wall = {b: [] for b in fns}
+    cpu = {b: [] for b in fns}
+    for backend, fn in fns.items():
+        with qgmm.set_backend(backend):
+            for _ in range(max(1, min(calls, 20))):
+                fn()
+    for _ in range(repeats):
+        for backend, fn in fns.items():
+            with qgmm.set_backend(backend):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                for _ in range(calls):
+                    fn()
+                cpu[backend].append((time.thread_time() - c0) / calls)
+                wall[backend].append((time.perf_counter() - t0) / calls)
+    return ({b: float(np.median(v)) for b, v in wall.items()},
+            {b: float(np.median(v)) for b, v in cpu.items()})
+
+
 def section_regress(rows, K, M, train, calls, repeats, thread_counts):
+    """Both backends take turns on each measurement; wall-clock rows first, then the CPU
+    time of the calling thread (all kernels here run on it with 1 thread): the wall clock
+    on a shared machine counts other jobs' time slices too."""
     X = make_pose_data(train, seed=3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -142,27 +166,27 @@ def section_regress(rows, K, M, train, calls, repeats, thread_counts):
             model = QGMM(POSE, K, max_iter=30, random_state=0).fit(X)
     P = make_pose_data(M, seed=4)[:, :3]
     p1 = P[0]
+    big = M == 100_000 and K == 16
+    tasks = [
+        (f"regress one query, K={K}", "< 40 us", 40e-6 if big else None, max(calls // 10, 1),
+         10, lambda: model.regress({"position": p1}, "orientation")),
+        (f"regress {M} queries + covariances", "< 0.15 s", 0.15 if big else None, 1, repeats,
+         lambda: model.regress({"position": P}, "orientation")),
+        (f"regress {M} queries, means only", "< 0.08 s", 0.08 if big else None, 1, repeats,
+         lambda: model.regress({"position": P}, "orientation", covariance=False)),
+    ]
     for t in thread_counts:
         with _threads(t):
-            res = {}
-            for backend in ("numba", "numpy"):
-                with qgmm.set_backend(backend):
-                    one = _latency(lambda: model.regress({"position": p1}, "orientation"), calls)
-                    cov = median_time(lambda: model.regress({"position": P}, "orientation"),
-                                      repeats)
-                    means = median_time(lambda: model.regress({"position": P}, "orientation",
-                                                              covariance=False), repeats)
-                res[backend] = (one, cov, means)
-            (f1, fc, fm), (n1, nc, nm) = res["numba"], res["numpy"]
-            big = M == 100_000 and K == 16
-            _row(rows, f"regress one query, K={K}", t, f1, "numpy path", n1, "< 40 us",
-                 f1 < 40e-6)
-            _row(rows, f"regress {M} queries + covariances", t, fc.median, "numpy path",
-                 nc.median, "< 0.15 s" if big else "", fc.median < 0.15 if big else None,
-                 max(fc.load, nc.load))
-            _row(rows, f"regress {M} queries, means only", t, fm.median, "numpy path",
-                 nm.median, "< 0.08 s" if big else "", fm.median < 0.08 if big else None,
-                 max(fm.load, nm.load))
+            measured = []
+            for what, target, limit, per_turn, turns, fn in tasks:
+                wall, cpu = _alternating({"numba": fn, "numpy": fn}, turns, per_turn)
+                measured.append((what, target, limit, wall, cpu, load1()))
+            for clock, pick in (("wall", 3), ("thread CPU", 4)):
+                for what, target, limit, *times, load in measured:
+                    fast, peer = times[pick - 3]["numba"], times[pick - 3]["numpy"]
+                    _row(rows, f"{what} ({clock})", t, fast, "numpy path", peer,
+                         target if limit else "", None if limit is None else fast < limit,
+                         load)
 
 
 def section_fk(rows, N, calls, repeats, thread_counts):

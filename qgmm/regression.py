@@ -14,8 +14,12 @@ For a query ``x_I`` (docs/model.md#regression):
    tangent vector from the blend to ``y_k`` and ``A_k`` the parallel transport
    from ``y_k`` to the blend (identity on Euclidean blocks).
 
-The per-(inputs, outputs) matrices are computed once per fitted model and
-cached, so a single query costs a few dozen small numpy operations.
+The per-(inputs, outputs) matrices are computed once per fitted model version
+and cached, with the checked variable names, so a repeated call skips the name
+checks; float64 arrays of the expected shapes also skip ``Space.validate``
+(only a finiteness check). With the numba backend one fused kernel then does
+all four steps (``qgmm.kernels._regress_numba``); the numpy path below is the
+reference and the fall-back for queries that overflow the kernel.
 """
 
 from __future__ import annotations

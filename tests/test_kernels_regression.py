@@ -110,18 +110,24 @@ def test_regression_does_not_depend_on_the_thread_count(pose_truth, monkeypatch)
     monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_QUERIES", 0)
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
-    P = np.random.default_rng(4).normal(scale=0.5, size=(3000, 3))
+    rng = np.random.default_rng(4)
+    P = rng.normal(scale=0.5, size=(3000, 3))
+    mixed = _model(Space(t=1, q1="quaternion", p=2, q2="quaternion"), 5, seed=2)
+    Q1, T = Q.random(1500, rng), rng.normal(size=1500)
     before = numba.get_num_threads()
     out = []
     try:
         for threads in (1, 2):
             numba.set_num_threads(threads)
             with qgmm.set_backend("numba"):
-                out.append(pose_truth.regress({"position": P}, "orientation"))
+                out.append((pose_truth.regress({"position": P}, "orientation"),
+                            mixed.regress({"q1": Q1, "t": T}, ["q2", "p"])))
     finally:
         numba.set_num_threads(before)
-    np.testing.assert_array_equal(out[0].mean, out[1].mean)
-    np.testing.assert_array_equal(out[0].covariance, out[1].covariance)
+    for a, b in zip(out[0], out[1], strict=True):
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        np.testing.assert_array_equal(a.responsibilities, b.responsibilities)
 
 
 def test_cos_sinc_matches_libm_over_many_quadrants():
