@@ -156,9 +156,9 @@ def _alternating(fns, repeats, calls=1):
 
 
 def section_regress(rows, K, M, train, calls, repeats, thread_counts):
-    """Both backends take turns on each measurement; wall-clock rows first, then the CPU
-    time of the calling thread (all kernels here run on it with 1 thread): the wall clock
-    on a shared machine counts other jobs' time slices too."""
+    """Both backends take turns on each measurement; wall-clock rows first, then (one
+    thread only, when all the work runs on the calling thread) its CPU time: the wall
+    clock on a shared machine counts other jobs' time slices too."""
     X = make_pose_data(train, seed=3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -181,7 +181,8 @@ def section_regress(rows, K, M, train, calls, repeats, thread_counts):
             for what, target, limit, per_turn, turns, fn in tasks:
                 wall, cpu = _alternating({"numba": fn, "numpy": fn}, turns, per_turn)
                 measured.append((what, target, limit, wall, cpu, load1()))
-            for clock, pick in (("wall", 3), ("thread CPU", 4)):
+            clocks = (("wall", 3), ("thread CPU", 4)) if t == 1 else (("wall", 3),)
+            for clock, pick in clocks:  # other threads' CPU time is not the caller's
                 for what, target, limit, *times, load in measured:
                     fast, peer = times[pick - 3]["numba"], times[pick - 3]["numpy"]
                     _row(rows, f"{what} ({clock})", t, fast, "numpy path", peer,
