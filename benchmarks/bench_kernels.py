@@ -168,7 +168,7 @@ def section_regress(rows, K, M, train, calls, repeats, thread_counts):
     p1 = P[0]
     big = M == 100_000 and K == 16
     tasks = [
-        (f"regress one query, K={K}", "< 40 us", 40e-6 if big else None, max(calls // 10, 1),
+        (f"regress one query, K={K}", "< 40 us", 40e-6, max(calls // 10, 1),
          10, lambda: model.regress({"position": p1}, "orientation")),
         (f"regress {M} queries + covariances", "< 0.15 s", 0.15 if big else None, 1, repeats,
          lambda: model.regress({"position": P}, "orientation")),
