@@ -201,3 +201,15 @@ def test_batch_sizes_around_the_lane_and_few_query_limits(pose_truth, M):
         b = pose_truth.regress({"orientation": -X[:, 3:]}, "position")
     np.testing.assert_allclose(b.mean, a.mean, rtol=0, atol=1e-12)
     np.testing.assert_allclose(b.covariance, a.covariance, rtol=0, atol=1e-12)
+
+
+def test_two_quaternion_outputs_and_diagonal_models_equal_the_numpy_path():
+    space = Space(t=1, q1="quaternion", p=2, q2="quaternion")
+    model = _model(space, 4, seed=5)
+    rng = np.random.default_rng(6)
+    t = rng.normal(size=70)
+    _assert_same(*_both(model, {"t": t}, ["q1", "q2", "p"]))
+    _assert_same(*_both(model, {"t": t[:3]}, ["q2", "q1"]))  # the scalar kernel
+    diag = make_model(space, model.weights_, model.means_,
+                      np.stack([np.diag(c) for c in model.covariances_]), "diag")
+    _assert_same(*_both(diag, {"t": t, "q1": Q.random(70, rng)}, ["p", "q2"]))
