@@ -187,7 +187,7 @@ def test_astronomically_far_queries_use_the_numpy_path():
     assert np.all(np.isfinite(b.mean)) and np.all(np.isfinite(b.covariance))
 
 
-@pytest.mark.parametrize("M", [1, 7, 8, 9, 31, 32, 33, 257])
+@pytest.mark.parametrize("M", [1, 7, 8, 9, 31, 32, 33, 63, 64, 65, 257])
 def test_batch_sizes_around_the_lane_and_few_query_limits(pose_truth, M):
     rng = np.random.default_rng(M)
     X, _ = pose_truth.sample(M, random_state=M)

@@ -118,7 +118,7 @@ def _markley(S, v, P, Q, tmp):
 # Queries are processed in lanes of LANES (a compile-time constant): every inner loop
 # runs over the lanes of one small scratch row, so LLVM vectorises it; libm's exp, sin,
 # cos and atan are scalar calls, so the lane loops use pure-arithmetic versions.
-LANES = 32
+LANES = 64
 #: Queries per parallel task (a multiple of LANES): scratch arrays are allocated per task.
 QUERY_BLOCK = 256
 
