@@ -135,8 +135,9 @@ def _latency(fn, calls):
 
 
 def _alternating(fns, repeats, calls=1):
-    """Median wall and thread-CPU seconds per call of each ``{backend: fn}``, the backends
-    taking turns (``calls`` calls per turn), so that a load change hits both alike."""
+    """Fastest turn's wall and thread-CPU seconds per call of each ``{backend: fn}``, the
+    backends taking turns (``calls`` calls per turn), so that a load change hits both
+    alike. The minimum, as ``timeit`` recommends: other jobs on the machine only add time."""
     wall = {b: [] for b in fns}
     cpu = {b: [] for b in fns}
     for backend, fn in fns.items():
@@ -151,14 +152,14 @@ def _alternating(fns, repeats, calls=1):
                     fn()
                 cpu[backend].append((time.thread_time() - c0) / calls)
                 wall[backend].append((time.perf_counter() - t0) / calls)
-    return ({b: float(np.median(v)) for b, v in wall.items()},
-            {b: float(np.median(v)) for b, v in cpu.items()})
+    return ({b: min(v) for b, v in wall.items()}, {b: min(v) for b, v in cpu.items()})
 
 
 def section_regress(rows, K, M, train, calls, repeats, thread_counts):
-    """Both backends take turns on each measurement; wall-clock rows first, then (one
-    thread only, when all the work runs on the calling thread) its CPU time: the wall
-    clock on a shared machine counts other jobs' time slices too."""
+    """Both backends take turns on each measurement (``repeats`` turns for the batches,
+    10 turns of ``calls // 10`` calls for one query; the fastest turn is kept). Wall-clock
+    rows first, then (one thread only, when all the work runs on the calling thread) its
+    CPU time: the wall clock on a shared machine counts other jobs' time slices too."""
     X = make_pose_data(train, seed=3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -291,7 +292,7 @@ def main() -> None:
         elif name == "big":
             section_big(rows, int(args.big_n), 16, args.iters)
         elif name == "regress":
-            section_regress(rows, 16, M, train, calls, max(repeats, 3), args.threads)
+            section_regress(rows, 16, M, train, calls, max(repeats, 5), args.threads)
         elif name == "fk":
             section_fk(rows, fk_n, calls, max(repeats, 3), args.threads)
         elif name == "app":
