@@ -25,6 +25,15 @@ def rpy_deg(wxyz: Array) -> Array:
     return out.reshape(q.shape[:-1] + (3,))
 
 
+def wxyz_from_rpy_deg(rpy: Array) -> Array:
+    """Canonical quaternions ``(..., 4)`` of roll, pitch, yaw in degrees ``(..., 3)`` (the
+    inverse of :func:`rpy_deg`)."""
+    a = np.asarray(rpy, dtype=float)
+    flat = a.reshape(-1, 3)
+    xyzw = Rotation.from_euler("xyz", flat, degrees=True).as_quat()
+    return quat.canonical(xyzw[:, [3, 0, 1, 2]]).reshape(a.shape[:-1] + (4,))
+
+
 def axis_angle_deg(wxyz: Array) -> tuple[Array, float]:
     """``(unit axis (3,), angle in degrees 0..180)`` of one quaternion (q and -q agree)."""
     q = quat.canonical(np.asarray(wxyz, dtype=float).reshape(4))

@@ -1,7 +1,8 @@
 """The Grasp tab: drag an object around the robot and see which of its grasps the arm can reach.
 
 An object (a bundled mug, box or bottle, or an uploaded STL/OBJ/PLY mesh) is drawn with a
-transform gizmo. Its grasp model (a QGMM of antipodal Panda-hand grasps in the object frame,
+transform gizmo; its pose can also be typed (position in m, roll/pitch/yaw in degrees), and the
+inputs follow the gizmo. Its grasp model (a QGMM of antipodal Panda-hand grasps in the object frame,
 ``GRASP_K`` components) is drawn at the object's pose as small gripper glyphs (palm and two
 fingers, one batched mesh), coloured from red (unreachable) to green (reachable) by each
 component's reachable probability from :func:`qgmm.reachable_grasps` against the app's current
@@ -11,12 +12,19 @@ While the gizmo is dragged the best grasp is the best Monte Carlo draw (the fast
 is released, one more update refines it on the product density.
 When the data is not a robot's reachable space, the readout says so: the fraction is then
 relative to whatever the current model describes.
+
+Threads: the gizmo handler is ``async`` so that viser runs it in message order (a plain handler
+runs on a thread pool, out of order, and a late "update" could undo the "end" of a drag); it
+only records the pose and hands the redraw to a thread. Redraws coalesce: a redraw asked for
+while one runs is done once, after it, for the latest pose.
 """
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +36,7 @@ from qgmm import QGMM, Space
 from qgmm.grasps import PANDA_HAND, antipodal_grasps, load_mesh
 from qgmm.reach import reach_threshold, reachable_grasps
 
-from ..readouts import orientation_text, position_text
+from ..readouts import orientation_text, position_text, rpy_deg, wxyz_from_rpy_deg
 from ..state import display_subset
 from .base import Tab
 
@@ -81,13 +89,25 @@ class GraspTab(Tab):
             "Upload mesh", icon=viser.Icon.UPLOAD, mime_type="*/*",
             hint="An STL, OBJ or PLY mesh in metres; its grasps are sampled here")
         self.upload.on_upload(self._on_upload)
+        self.position_input = gui.add_vector3(
+            "Object position (m)", START_POSITION, step=0.001,
+            hint="The object's position in the robot's base frame (x, y, z in metres); "
+                 "follows the gizmo")
+        self.position_input.on_update(lambda _e: self._on_pose_input())
+        self.rpy_input = gui.add_vector3(
+            "Object roll, pitch, yaw (°)", (0.0, 0.0, 0.0), step=1.0,
+            hint="The object's orientation: extrinsic x-y-z angles in degrees; follows the gizmo")
+        self.rpy_input.on_update(lambda _e: self._on_pose_input())
         self.follow = gui.add_checkbox("Robot reaches the best grasp", True)
         self.readout = gui.add_markdown("Tick *Show the object* to place it near the robot.")
-        self.lock = threading.RLock()
+        self.lock = threading.RLock()       # the grasp models
+        self._pose_lock = threading.Lock()  # position, wxyz, _dragging
+        self._redraw_lock = threading.Lock()
         self.models: dict[str, tuple[Any, QGMM]] = {}   # name -> (mesh, grasp model)
         self.position = np.array(START_POSITION, float)
         self.wxyz = np.array([1.0, 0.0, 0.0, 0.0])
         self.last = None
+        self.last_pose: tuple[np.ndarray, np.ndarray] | None = None  # the pose ``last`` is for
         self.last_q: np.ndarray | None = None
         self.last_seconds = float("nan")
         self._threshold: tuple[Any, float] | None = None
@@ -164,8 +184,6 @@ class GraspTab(Tab):
                 "/grasp/gizmo", scale=0.2, line_width=2.0, opacity=0.9, depth_test=False,
                 position=tuple(self.position), wxyz=tuple(self.wxyz))
             self._gizmo.on_update(self._on_gizmo)
-            self._gizmo.on_drag_start(lambda _e: self._set_dragging(True))
-            self._gizmo.on_drag_end(lambda _e: self._set_dragging(False))
         self.update()
 
     def _on_show(self) -> None:
@@ -179,18 +197,59 @@ class GraspTab(Tab):
         self._gizmo = self._object = None
         self.readout.content = "Tick *Show the object* to place it near the robot."
 
-    def _on_gizmo(self, event: Any) -> None:
+    # ---------------------------------------------------------------- pose
+    async def _on_gizmo(self, event: Any) -> None:
+        """A gizmo message (phase start / update / end), in message order: record, then redraw
+        in a thread. While dragging, the fast path (no refinement); on release, refined."""
         handle = event.target
-        with self.lock:
-            self.position = np.array(handle.position, float)
-            self.wxyz = np.array(handle.wxyz, float)
+        self._record(handle.position, handle.wxyz, dragging=event.phase != "end")
+        future = asyncio.get_running_loop().run_in_executor(None, self._after_gizmo)
+        future.add_done_callback(_report_error)
+
+    def _after_gizmo(self) -> None:
+        self._show_pose_in_inputs()
         self.update()
 
-    def _set_dragging(self, dragging: bool) -> None:
-        """While dragging, the fast path (no refinement); on release, one refined update."""
-        self._dragging = dragging
-        if not dragging:
-            self.update()
+    def _record(self, position: Any, wxyz: Any, dragging: bool) -> None:
+        with self._pose_lock:
+            self.position = np.array(position, float).reshape(3)
+            self.wxyz = np.array(wxyz, float).reshape(4)
+            self._dragging = dragging
+
+    def _show_pose_in_inputs(self) -> None:
+        with self._pose_lock:
+            position, wxyz = self.position.copy(), self.wxyz.copy()
+        with self.app.quietly():
+            self.position_input.value = tuple(round(float(v), 4) for v in position)
+            self.rpy_input.value = tuple(round(float(v), 2) for v in rpy_deg(wxyz))
+
+    def _on_pose_input(self) -> None:
+        if self.app.is_quiet():  # the inputs following the gizmo
+            return
+        self.set_pose(self.position_input.value, wxyz_from_rpy_deg(self.rpy_input.value),
+                      from_inputs=True)
+
+    def set_pose(self, position: Any, wxyz: Any | None = None, *, dragging: bool = False,
+                 from_inputs: bool = False) -> None:
+        """Move the object to ``position`` (3,) m and ``wxyz`` (4,) (None: keep the
+        orientation) in the robot's base frame, as a gizmo drag or typed pose would, and redraw
+        (``dragging``: the fast path, no refinement of the best grasp). The gizmo and the pose
+        inputs follow."""
+        p = np.asarray(position, float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"object position: expected 3 finite numbers (m), got {position!r}")
+        q = self.wxyz if wxyz is None else np.asarray(wxyz, float).reshape(-1)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+            raise ValueError(
+                f"object orientation: expected a quaternion [w, x, y, z], got {wxyz!r}")
+        self._record(p, q / np.linalg.norm(q), dragging)
+        if self._gizmo is not None:  # setting the pose from Python fires no gizmo callback
+            with self._pose_lock:
+                self._gizmo.position = tuple(float(v) for v in self.position)
+                self._gizmo.wxyz = tuple(float(v) for v in self.wxyz)
+        if not from_inputs:
+            self._show_pose_in_inputs()
+        self.update()
 
     # ------------------------------------------------------------- update
     def _threshold_for(self, model: Any, version: int) -> float:
@@ -207,18 +266,19 @@ class GraspTab(Tab):
         return tau
 
     def update(self) -> None:
-        """Recompute and redraw for the current object pose (coalesces a burst of drags)."""
-        if not self.lock.acquire(blocking=False):
-            self._pending = True
-            return
-        try:
-            while True:
-                self._pending = False
-                self._update_once()
-                if not self._pending:
-                    break
-        finally:
-            self.lock.release()
+        """Recompute and redraw for the current object pose. Coalesces: while another thread
+        redraws, this only marks the pose as changed, and that thread redraws once more (for
+        the latest pose) before it returns."""
+        self._pending = True
+        while self._pending:  # re-checked after the release: no request is lost
+            if not self._redraw_lock.acquire(blocking=False):
+                return  # the thread that holds it sees _pending
+            try:
+                while self._pending:
+                    self._pending = False
+                    self._update_once()
+            finally:
+                self._redraw_lock.release()
 
     def _update_once(self) -> None:
         if not self.show.value or self._object is None:
@@ -228,7 +288,9 @@ class GraspTab(Tab):
         st = app.state
         with st.lock:
             model, version = st.model, st.model_version
-        position, wxyz = self.position.copy(), self.wxyz.copy()
+        with self._pose_lock:
+            position, wxyz = self.position.copy(), self.wxyz.copy()
+            dragging = self._dragging
         self._object.position, self._object.wxyz = tuple(position), tuple(wxyz)
         _, grasp = self._grasp_model(self.choice.value)
         if model is None or model.space != SPACE:
@@ -240,8 +302,7 @@ class GraspTab(Tab):
         tau = self._threshold_for(model, version)
         res = reachable_grasps(model, grasp, position, wxyz, n_samples=N_SAMPLES,
                                threshold=tau, random_state=0,
-                               refine_steps=0 if self._dragging else REFINE_STEPS)
-        self.last = res
+                               refine_steps=0 if dragging else REFINE_STEPS)
         self._draw(res.grasp_model, res.per_component)
         lines = [f"**Reachable grasps: {100 * res.fraction:.1f} %** "
                  f"(± {100 * res.fraction_error:.1f}; {res.n_samples} draws per component)"]
@@ -267,8 +328,9 @@ class GraspTab(Tab):
             else:
                 lines.append(f"IK did not reach it ({float(ik.position_error) * 1000:.0f} mm, "
                              f"{float(ik.angle_error):.0f}° off).")
-        self.last_seconds = time.perf_counter() - t0
         self.readout.content = "  \n".join(lines)
+        self.last, self.last_pose = res, (position, wxyz)
+        self.last_seconds = time.perf_counter() - t0
 
     def _draw(self, moved: QGMM, probability: np.ndarray) -> None:
         means = np.asarray(moved.means_, float)
@@ -282,3 +344,10 @@ class GraspTab(Tab):
     def on_model(self, model: QGMM | None, record: Any) -> None:
         self._threshold = None
         self.update()
+
+
+def _report_error(future: Any) -> None:
+    """Print an exception of a redraw run in a thread (viser prints those of its handlers)."""
+    exc = future.exception()
+    if exc is not None:
+        traceback.print_exception(exc)

@@ -1,19 +1,35 @@
-"""End-to-end, the Grasp tab: show the mug next to the bundled Panda, drag its gizmo far out
-of reach (the reachable fraction falls to zero) and back (it rises again)."""
+"""End-to-end, the Grasp tab: show the mug next to the bundled Panda, move it far out of reach
+(the reachable fraction falls to zero) and back (it rises again), once by dragging the gizmo's
+x arrow with the mouse and once by typing the object's position into the tab's inputs.
+
+Every step checks the page's text and the app's state. The data points, mean frames and
+ellipsoids are hidden (View tab) while this module runs: close up, SwiftShader draws the full
+scene at well under one frame a second, and each of Playwright's mouse events waits for a frame
+(a five-move drag took about 25 s; with them hidden, about 5 s). The object, its grasps, the
+gizmo and the robot stay drawn. The camera is set from the server
+before each drag (looking at the object from the side, so that the x arrow runs to the right
+on screen); the drag itself is mouse down on the arrow's pixel (its 3-D point projected with
+the camera the browser reports), small moves and mouse up, as a user's hand would do it.
+"""
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
 import pytest
 
-from app.tabs import GraspTab
+from app.tabs import GraspTab, ViewTab
 from qgmm import quaternion
 
 from .conftest import close_toasts, input_by_label, open_page, tab, wait_for
 
 pytestmark = pytest.mark.browser
+
+NEAR = 0.3            # a reachable fraction clearly above zero (it is ~0.9 at the start pose)
+SIDE = np.array([0.0, -1.0, 0.25])   # camera offset from the object: looking along +y
+FRACTION = re.compile(r"Reachable grasps: (\d+\.\d) %")
 
 
 @pytest.fixture(scope="module")
@@ -26,71 +42,181 @@ def grasp_page(browser):
     app.start(choice=default_choice(app.catalog))
     wait_for(lambda: app.model is not None and app.robot is not None, timeout=120,
              what="a fitted model of the Panda's reachable space")
+    _log("fitted")
     page = open_page(browser, server, timeout=90_000)
+    _log("page")
     close_toasts(page)
+    grasp = app.tab(GraspTab)
+    page.get_by_role("tab", name="Grasp").wait_for(timeout=90_000)
+    tab(page, "Grasp")
+    input_by_label(page, "Show the object").check()
+    wait_for(lambda: grasp.last is not None, timeout=240, what="the first reachability answer")
+    _log("first answer")
+    view = app.tab(ViewTab)
+    shown = [view.points, view.means, *view.sigmas.values()]
+    before = [h.value for h in shown]
+    for handle in shown:
+        handle.value = False
     yield server, app, page
+    for handle, value in zip(shown, before, strict=True):
+        handle.value = value
     page.context.close()
     app.close()
     server.stop()
 
 
-def _project(camera, point, width: int, height: int) -> np.ndarray:
+_T0 = time.monotonic()
+
+
+def _log(what):  # TEMP
+    print(f"[{time.monotonic() - _T0:7.2f}] {what}", flush=True)
+
+
+def _client(server):
+    return next(iter(server.get_clients().values()))
+
+
+def _settled(grasp: GraspTab) -> bool:
+    """The last answer is for the object's current pose, and no drag is under way."""
+    pose = grasp.last_pose
+    return (pose is not None and not grasp._dragging
+            and np.allclose(pose[0], grasp.position) and np.allclose(pose[1], grasp.wxyz))
+
+
+def _shown_fraction(page) -> float:
+    """The reachable fraction the page shows (0..1)."""
+    match = FRACTION.search(page.locator("body").inner_text())
+    assert match is not None, "no 'Reachable grasps: ... %' in the page"
+    return float(match.group(1)) / 100
+
+
+def _wait_until_shown(page, grasp: GraspTab) -> float:
+    """Wait until the page shows the app's last answer; return that fraction."""
+    wait_for(lambda: _settled(grasp), what="the answer for the object's pose")
+    expected = round(100 * grasp.last.fraction, 1) / 100
+    wait_for(lambda: abs(_shown_fraction(page) - expected) < 1e-9,
+             what=f"the page showing {100 * expected:.1f} %")
+    return grasp.last.fraction
+
+
+def _look_at_object(server, grasp: GraspTab) -> None:
+    """Point the browser's camera at the object from the side; wait until the browser has it."""
+    client = _client(server)
+    target = grasp.position.copy()
+    position = target + SIDE
+    with client.atomic():
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = tuple(position)
+        client.camera.look_at = tuple(target)
+    wait_for(lambda: np.allclose(client.camera.position, position, atol=1e-3)
+             and np.allclose(client.camera.look_at, target, atol=1e-3),
+             what="the camera looking at the object")
+    time.sleep(0.3)  # one more frame drawn with it
+
+
+def _pixel(camera, point: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Pixel of a world point in a client's view (viser cameras: OpenCV axes, vertical fov)."""
     R = quaternion.to_matrix(np.asarray(camera.wxyz, dtype=float))
     p = R.T @ (np.asarray(point, dtype=float) - np.asarray(camera.position, dtype=float))
     f = (height / 2) / np.tan(camera.fov / 2)
     return np.array([width / 2 + f * p[0] / p[2], height / 2 + f * p[1] / p[2]])
 
 
-def _drag_along_x(page, server, grasp, pixels: float) -> None:
-    """One mouse drag on the gizmo's x arrow, ``pixels`` along its projection (sign = way)."""
-    client = next(iter(server.get_clients().values()))
+def _drag_x_arrow(page, server, grasp: GraspTab, pixels: float) -> np.ndarray:
+    """Drag the gizmo's x arrow with the mouse by ``pixels`` along its on-screen direction
+    (negative: the other way); return how far the object moved (m, world frame)."""
+    _log("drag")
+    _look_at_object(server, grasp)
+    _log("camera")
+    camera = _client(server).camera
     view = page.viewport_size
-    cam = client.camera
     start = grasp.position.copy()
-    scale = float(grasp._gizmo.scale)
-    centre = _project(cam, start, view["width"], view["height"])
-    on_arrow = _project(cam, start + 0.6 * scale * np.array([1.0, 0.0, 0.0]), view["width"],
-                        view["height"])
-    way = (on_arrow - centre) / max(np.linalg.norm(on_arrow - centre), 1e-9)
-    page.mouse.move(*on_arrow)
+    centre = _pixel(camera, start, view["width"], view["height"])
+    grab = _pixel(camera, start + 0.6 * float(grasp._gizmo.scale) * np.array([1.0, 0.0, 0.0]),
+                  view["width"], view["height"])
+    way = (grab - centre) / np.linalg.norm(grab - centre)
+    page.mouse.move(*grab)
+    time.sleep(0.1)
     page.mouse.down()
-    steps = 20
+    time.sleep(0.1)
+    steps = 5
     for step in range(1, steps + 1):
-        page.mouse.move(*(on_arrow + pixels * step / steps * way))
+        page.mouse.move(*(grab + pixels * step / steps * way))
     page.mouse.up()
-    time.sleep(0.3)
+    _log("up")
+    wait_for(lambda: not np.allclose(grasp.position, start), timeout=10,
+             what="the drag moving the object")
+    _log("moved")
+    wait_for(lambda: _settled(grasp), what="the answer after the drag")
+    _log(f"settled {grasp.position} {grasp.last.fraction} {grasp.last_seconds}")
+    return grasp.position - start
 
 
-@pytest.mark.skip(reason="unfinished: the synthetic mouse drag on the x arrow does not move the "
-                         "Grasp tab's gizmo yet (the object stays at its start); the tab itself "
-                         "answers and draws in the browser (first half checked by hand)")
 def test_drag_the_object_out_of_reach_and_back(grasp_page, artifacts):
     server, app, page = grasp_page
     grasp = app.tab(GraspTab)
-    page.get_by_role("tab", name="Grasp").wait_for(timeout=90_000)
     tab(page, "Grasp")
-    input_by_label(page, "Show the object").check()
-    wait_for(lambda: grasp.last is not None, timeout=240, what="the first reachability answer")
-    page.get_by_text("Reachable grasps:").wait_for()
-    near = grasp.last.fraction
-    assert near > 0.3, near
+    near = _wait_until_shown(page, grasp)
+    assert near > NEAR, near
     assert server.scene.get_handle_by_name("/grasp/glyphs") is not None
     page.screenshot(path=str(artifacts / "app-grasp-near.png"))
 
-    for _ in range(12):  # out along +x until nothing is reachable
-        _drag_along_x(page, server, grasp, 250.0)
+    for _ in range(8):  # out along +x until nothing is reachable
+        moved = _drag_x_arrow(page, server, grasp, 200.0)
+        assert moved[0] > 0.1 and np.allclose(moved[1:], 0.0, atol=1e-6), moved  # the x arrow
         if grasp.last.fraction == 0.0:
             break
-    assert grasp.position[0] > 1.0, grasp.position
-    wait_for(lambda: grasp.last.fraction == 0.0, what="no reachable grasp far away")
-    page.get_by_text("Reachable grasps: 0.0 %").wait_for()
+    assert grasp.position[0] > 1.0, grasp.position   # the Panda reaches about 0.85 m
+    assert grasp.last.fraction == 0.0
+    assert _wait_until_shown(page, grasp) == 0.0
+    page.get_by_text("No grasp is in the reachable space here.").wait_for()
+    x_shown = float(input_by_label(page, "Object position (m)").input_value())
+    assert abs(x_shown - grasp.position[0]) < 6e-4  # the position input follows the gizmo (mm)
     page.screenshot(path=str(artifacts / "app-grasp-far.png"))
 
-    for _ in range(12):  # and back
-        _drag_along_x(page, server, grasp, -250.0)
-        if grasp.last.fraction > 0.3:
+    for _ in range(8):  # and back
+        moved = _drag_x_arrow(page, server, grasp, -200.0)
+        assert moved[0] < -0.1 and np.allclose(moved[1:], 0.0, atol=1e-6), moved
+        if grasp.last.fraction > NEAR and grasp.position[0] < 0.7:
             break
-    wait_for(lambda: grasp.last.fraction > 0.3, what="reachable grasps again")
-    assert "The arm reaches it by IK" in page.locator("body").inner_text() or \
-        "IK did not reach it" in page.locator("body").inner_text()
+    back = _wait_until_shown(page, grasp)
+    assert back > NEAR, (back, grasp.position)
+    body = page.locator("body").inner_text()
+    assert "The arm reaches it by IK" in body or "IK did not reach it" in body
     page.screenshot(path=str(artifacts / "app-grasp-back.png"))
+
+
+def _type_position(page, xyz) -> None:
+    """Type a position (m) into the tab's three position inputs, as a user would."""
+    fields = page.locator(
+        "xpath=//label[normalize-space(.)='Object position (m)']/ancestor::div[contains(@class,"
+        "'Flex-root')][1]//input[not(@type='hidden')]")
+    assert fields.count() == 3
+    for i, value in enumerate(xyz):
+        field = fields.nth(i)
+        field.click()
+        field.fill(str(value))
+        field.press("Enter")
+
+
+def test_type_a_far_position_and_back(grasp_page, artifacts):
+    server, app, page = grasp_page
+    grasp = app.tab(GraspTab)
+    tab(page, "Grasp")
+    start = (0.5, 0.0, 0.1)
+    _type_position(page, start)
+    wait_for(lambda: np.allclose(grasp.position, start), what="the typed start position")
+    near = _wait_until_shown(page, grasp)
+    assert near > NEAR, near
+
+    _type_position(page, (2.0, 0.5, 1.5))
+    wait_for(lambda: np.allclose(grasp.position, (2.0, 0.5, 1.5)), what="the typed position")
+    assert _wait_until_shown(page, grasp) == 0.0
+    assert np.allclose(grasp._gizmo.position, (2.0, 0.5, 1.5))  # the gizmo follows the inputs
+    page.get_by_text("No grasp is in the reachable space here.").wait_for()
+    page.screenshot(path=str(artifacts / "app-grasp-typed-far.png"))
+
+    _type_position(page, start)
+    wait_for(lambda: np.allclose(grasp.position, start), what="the typed position back")
+    # The same pose and the same Monte Carlo draws (random_state=0): the same answer.
+    assert _wait_until_shown(page, grasp) == near
