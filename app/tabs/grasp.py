@@ -93,16 +93,17 @@ class GraspTab(Tab):
             "Object position (m)", START_POSITION, step=0.001,
             hint="The object's position in the robot's base frame (x, y, z in metres); "
                  "follows the gizmo")
-        self.position_input.on_update(lambda _e: self._on_pose_input())
+        self.position_input.on_update(lambda e: self._on_pose_input(e.client))
         self.rpy_input = gui.add_vector3(
             "Object roll, pitch, yaw (°)", (0.0, 0.0, 0.0), step=1.0,
             hint="The object's orientation: extrinsic x-y-z angles in degrees; follows the gizmo")
-        self.rpy_input.on_update(lambda _e: self._on_pose_input())
+        self.rpy_input.on_update(lambda e: self._on_pose_input(e.client))
         self.follow = gui.add_checkbox("Robot reaches the best grasp", True)
         self.readout = gui.add_markdown("Tick *Show the object* to place it near the robot.")
         self.lock = threading.RLock()       # the grasp models
         self._pose_lock = threading.Lock()  # position, wxyz, _dragging
         self._redraw_lock = threading.Lock()
+        self._input_lock = threading.Lock()
         self.models: dict[str, tuple[Any, QGMM]] = {}   # name -> (mesh, grasp model)
         self.position = np.array(START_POSITION, float)
         self.wxyz = np.array([1.0, 0.0, 0.0, 0.0])
@@ -115,6 +116,7 @@ class GraspTab(Tab):
         self._dragging = False
         self._gizmo = None
         self._object = None
+        self._glyphs = None
 
     # ------------------------------------------------------------- objects
     def _grasp_model(self, name: str) -> tuple[Any, QGMM]:
@@ -194,7 +196,7 @@ class GraspTab(Tab):
         for name in ("/grasp/object", "/grasp/glyphs", "/grasp/gizmo", "/grasp/best"):
             if scene.get_handle_by_name(name) is not None:
                 scene.remove_by_name(name)
-        self._gizmo = self._object = None
+        self._gizmo = self._object = self._glyphs = None
         self.readout.content = "Tick *Show the object* to place it near the robot."
 
     # ---------------------------------------------------------------- pose
@@ -223,33 +225,44 @@ class GraspTab(Tab):
             self.position_input.value = tuple(round(float(v), 4) for v in position)
             self.rpy_input.value = tuple(round(float(v), 2) for v in rpy_deg(wxyz))
 
-    def _on_pose_input(self) -> None:
+    def _on_pose_input(self, client: Any = None) -> None:
         if self.app.is_quiet():  # the inputs following the gizmo
             return
-        self.set_pose(self.position_input.value, wxyz_from_rpy_deg(self.rpy_input.value),
-                      from_inputs=True)
+        # Handlers run on a thread pool, out of order: reading the inputs and recording the
+        # pose at once makes the handler that runs last (it reads the latest values) win.
+        with self._input_lock:
+            try:
+                self._place(self.position_input.value, wxyz_from_rpy_deg(self.rpy_input.value),
+                            dragging=False)
+            except ValueError as exc:
+                self.app.notify("Pose not usable", str(exc), client)
+                self._show_pose_in_inputs()  # back to the last good pose
+                return
+        self.update()
 
-    def set_pose(self, position: Any, wxyz: Any | None = None, *, dragging: bool = False,
-                 from_inputs: bool = False) -> None:
+    def set_pose(self, position: Any, wxyz: Any | None = None, *, dragging: bool = False
+                 ) -> None:
         """Move the object to ``position`` (3,) m and ``wxyz`` (4,) (None: keep the
         orientation) in the robot's base frame, as a gizmo drag or typed pose would, and redraw
         (``dragging``: the fast path, no refinement of the best grasp). The gizmo and the pose
-        inputs follow."""
-        p = np.asarray(position, float).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"object position: expected 3 finite numbers (m), got {position!r}")
-        q = self.wxyz if wxyz is None else np.asarray(wxyz, float).reshape(-1)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
-            raise ValueError(
-                f"object orientation: expected a quaternion [w, x, y, z], got {wxyz!r}")
+        inputs follow. Raises ValueError for a position that is not 3 finite numbers or a
+        quaternion that is not 4 finite numbers of non-zero norm."""
+        self._place(position, wxyz, dragging)
+        self._show_pose_in_inputs()
+        self.update()
+
+    def _place(self, position: Any, wxyz: Any | None, dragging: bool) -> None:
+        """Check and record a pose, and move the gizmo there (no redraw)."""
+        p = _finite_vector(position, 3, "object position (m)")
+        q = (self.wxyz if wxyz is None
+             else _finite_vector(wxyz, 4, "object orientation [w, x, y, z]"))
+        if np.linalg.norm(q) < 1e-9:
+            raise ValueError(f"object orientation [w, x, y, z]: a zero quaternion {wxyz!r}")
         self._record(p, q / np.linalg.norm(q), dragging)
         if self._gizmo is not None:  # setting the pose from Python fires no gizmo callback
             with self._pose_lock:
                 self._gizmo.position = tuple(float(v) for v in self.position)
                 self._gizmo.wxyz = tuple(float(v) for v in self.wxyz)
-        if not from_inputs:
-            self._show_pose_in_inputs()
-        self.update()
 
     # ------------------------------------------------------------- update
     def _threshold_for(self, model: Any, version: int) -> float:
@@ -333,17 +346,40 @@ class GraspTab(Tab):
         self.last_seconds = time.perf_counter() - t0
 
     def _draw(self, moved: QGMM, probability: np.ndarray) -> None:
+        """Draw the glyphs: the first time (or for another count) a new batched mesh; then only
+        its instance arrays change (the browser keeps its geometry, no new scene node)."""
         means = np.asarray(moved.means_, float)
         c = glyph_instances(means[:, :3], means[:, 3:], probability)
-        self.app.server.scene.add_batched_meshes_simple(
-            "/grasp/glyphs", _BOX_V, _BOX_F, batched_wxyzs=c["wxyzs"],
-            batched_positions=c["positions"], batched_scales=c["scales"],
-            batched_colors=c["colors"], lod="off")
+        scene = self.app.server.scene
+        handle = self._glyphs
+        if (handle is None or scene.get_handle_by_name("/grasp/glyphs") is not handle
+                or len(handle.batched_positions) != len(c["positions"])):
+            self._glyphs = scene.add_batched_meshes_simple(
+                "/grasp/glyphs", _BOX_V, _BOX_F, batched_wxyzs=c["wxyzs"],
+                batched_positions=c["positions"], batched_scales=c["scales"],
+                batched_colors=c["colors"], lod="off", cast_shadow=False)
+            return
+        with self.app.server.atomic():
+            handle.batched_positions = c["positions"]
+            handle.batched_wxyzs = c["wxyzs"]
+            handle.batched_scales = c["scales"]
+            handle.batched_colors = c["colors"]
 
     # ---------------------------------------------------------------- hooks
     def on_model(self, model: QGMM | None, record: Any) -> None:
         self._threshold = None
         self.update()
+
+
+def _finite_vector(value: Any, n: int, what: str) -> np.ndarray:
+    """``value`` as ``n`` finite floats, or a ValueError naming ``what``."""
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: expected {n} numbers, got {value!r}") from None
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{what}: expected {n} finite numbers, got {value!r}")
+    return v
 
 
 def _report_error(future: Any) -> None:

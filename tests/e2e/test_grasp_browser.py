@@ -28,7 +28,10 @@ from .conftest import close_toasts, input_by_label, open_page, tab, wait_for
 pytestmark = pytest.mark.browser
 
 NEAR = 0.3            # a reachable fraction clearly above zero (it is ~0.9 at the start pose)
-SIDE = np.array([0.0, -1.0, 0.25])   # camera offset from the object: looking along +y
+SIDE = np.array([0.0, -1.0, 0.25])   # camera offset: looking along +y (x is across the view)
+AIM = np.array([0.6, 0.0, 0.0])      # camera and target shifted: the object sits left of centre
+DRAG = 500.0                         # pixels per drag (about 1.1 m at this camera distance)
+RED = (220, 50, 40)   # the glyph colour of an unreachable grasp component
 FRACTION = re.compile(r"Reachable grasps: (\d+\.\d) %")
 
 
@@ -42,16 +45,13 @@ def grasp_page(browser):
     app.start(choice=default_choice(app.catalog))
     wait_for(lambda: app.model is not None and app.robot is not None, timeout=120,
              what="a fitted model of the Panda's reachable space")
-    _log("fitted")
     page = open_page(browser, server, timeout=90_000)
-    _log("page")
     close_toasts(page)
     grasp = app.tab(GraspTab)
     page.get_by_role("tab", name="Grasp").wait_for(timeout=90_000)
     tab(page, "Grasp")
     input_by_label(page, "Show the object").check()
     wait_for(lambda: grasp.last is not None, timeout=240, what="the first reachability answer")
-    _log("first answer")
     view = app.tab(ViewTab)
     shown = [view.points, view.means, *view.sigmas.values()]
     before = [h.value for h in shown]
@@ -65,11 +65,13 @@ def grasp_page(browser):
     server.stop()
 
 
-_T0 = time.monotonic()
-
-
-def _log(what):  # TEMP
-    print(f"[{time.monotonic() - _T0:7.2f}] {what}", flush=True)
+def _glyph_rgb(server, grasp: GraspTab) -> np.ndarray:
+    """The glyphs' colours as the scene holds them (3 boxes per grasp component)."""
+    handle = server.scene.get_handle_by_name("/grasp/glyphs")
+    assert handle is not None, "no gripper glyphs in the scene"
+    rgb = np.asarray(handle.batched_colors).reshape(-1, 3)
+    assert len(rgb) == 3 * grasp.last.per_component.size
+    return rgb
 
 
 def _client(server):
@@ -92,17 +94,17 @@ def _shown_fraction(page) -> float:
 
 def _wait_until_shown(page, grasp: GraspTab) -> float:
     """Wait until the page shows the app's last answer; return that fraction."""
-    wait_for(lambda: _settled(grasp), what="the answer for the object's pose")
+    wait_for(lambda: _settled(grasp), timeout=60, what="the answer for the object's pose")
     expected = round(100 * grasp.last.fraction, 1) / 100
     wait_for(lambda: abs(_shown_fraction(page) - expected) < 1e-9,
-             what=f"the page showing {100 * expected:.1f} %")
+             timeout=60, what=f"the page showing {100 * expected:.1f} %")
     return grasp.last.fraction
 
 
 def _look_at_object(server, grasp: GraspTab) -> None:
     """Point the browser's camera at the object from the side; wait until the browser has it."""
     client = _client(server)
-    target = grasp.position.copy()
+    target = grasp.position + AIM
     position = target + SIDE
     with client.atomic():
         client.camera.up_direction = (0.0, 0.0, 1.0)
@@ -110,8 +112,14 @@ def _look_at_object(server, grasp: GraspTab) -> None:
         client.camera.look_at = tuple(target)
     wait_for(lambda: np.allclose(client.camera.position, position, atol=1e-3)
              and np.allclose(client.camera.look_at, target, atol=1e-3),
-             what="the camera looking at the object")
+             timeout=60, what="the camera looking at the object")
     time.sleep(0.3)  # one more frame drawn with it
+
+
+def _screenshot(page, server, grasp: GraspTab, path) -> None:
+    _look_at_object(server, grasp)
+    close_toasts(page)
+    page.screenshot(path=str(path))
 
 
 def _pixel(camera, point: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -125,9 +133,7 @@ def _pixel(camera, point: np.ndarray, width: int, height: int) -> np.ndarray:
 def _drag_x_arrow(page, server, grasp: GraspTab, pixels: float) -> np.ndarray:
     """Drag the gizmo's x arrow with the mouse by ``pixels`` along its on-screen direction
     (negative: the other way); return how far the object moved (m, world frame)."""
-    _log("drag")
     _look_at_object(server, grasp)
-    _log("camera")
     camera = _client(server).camera
     view = page.viewport_size
     start = grasp.position.copy()
@@ -143,12 +149,9 @@ def _drag_x_arrow(page, server, grasp: GraspTab, pixels: float) -> np.ndarray:
     for step in range(1, steps + 1):
         page.mouse.move(*(grab + pixels * step / steps * way))
     page.mouse.up()
-    _log("up")
-    wait_for(lambda: not np.allclose(grasp.position, start), timeout=10,
+    wait_for(lambda: not np.allclose(grasp.position, start), timeout=30,
              what="the drag moving the object")
-    _log("moved")
-    wait_for(lambda: _settled(grasp), what="the answer after the drag")
-    _log(f"settled {grasp.position} {grasp.last.fraction} {grasp.last_seconds}")
+    wait_for(lambda: _settled(grasp), timeout=60, what="the answer after the drag")
     return grasp.position - start
 
 
@@ -158,11 +161,11 @@ def test_drag_the_object_out_of_reach_and_back(grasp_page, artifacts):
     tab(page, "Grasp")
     near = _wait_until_shown(page, grasp)
     assert near > NEAR, near
-    assert server.scene.get_handle_by_name("/grasp/glyphs") is not None
-    page.screenshot(path=str(artifacts / "app-grasp-near.png"))
+    assert _glyph_rgb(server, grasp).max(axis=0)[1] > 150   # some glyphs green
+    _screenshot(page, server, grasp, artifacts / "app-grasp-near.png")
 
-    for _ in range(8):  # out along +x until nothing is reachable
-        moved = _drag_x_arrow(page, server, grasp, 200.0)
+    for _ in range(4):  # out along +x until nothing is reachable (one drag is enough)
+        moved = _drag_x_arrow(page, server, grasp, DRAG)
         assert moved[0] > 0.1 and np.allclose(moved[1:], 0.0, atol=1e-6), moved  # the x arrow
         if grasp.last.fraction == 0.0:
             break
@@ -170,20 +173,22 @@ def test_drag_the_object_out_of_reach_and_back(grasp_page, artifacts):
     assert grasp.last.fraction == 0.0
     assert _wait_until_shown(page, grasp) == 0.0
     page.get_by_text("No grasp is in the reachable space here.").wait_for()
+    assert np.all(_glyph_rgb(server, grasp) == RED), "the glyphs are not all red far away"
     x_shown = float(input_by_label(page, "Object position (m)").input_value())
     assert abs(x_shown - grasp.position[0]) < 6e-4  # the position input follows the gizmo (mm)
-    page.screenshot(path=str(artifacts / "app-grasp-far.png"))
+    _screenshot(page, server, grasp, artifacts / "app-grasp-far.png")
 
-    for _ in range(8):  # and back
-        moved = _drag_x_arrow(page, server, grasp, -200.0)
+    for _ in range(4):  # and back
+        moved = _drag_x_arrow(page, server, grasp, -DRAG)
         assert moved[0] < -0.1 and np.allclose(moved[1:], 0.0, atol=1e-6), moved
         if grasp.last.fraction > NEAR and grasp.position[0] < 0.7:
             break
     back = _wait_until_shown(page, grasp)
     assert back > NEAR, (back, grasp.position)
+    assert _glyph_rgb(server, grasp).max(axis=0)[1] > 150   # green again
     body = page.locator("body").inner_text()
     assert "The arm reaches it by IK" in body or "IK did not reach it" in body
-    page.screenshot(path=str(artifacts / "app-grasp-back.png"))
+    _screenshot(page, server, grasp, artifacts / "app-grasp-back.png")
 
 
 def _type_position(page, xyz) -> None:
@@ -194,7 +199,6 @@ def _type_position(page, xyz) -> None:
     assert fields.count() == 3
     for i, value in enumerate(xyz):
         field = fields.nth(i)
-        field.click()
         field.fill(str(value))
         field.press("Enter")
 
@@ -203,20 +207,23 @@ def test_type_a_far_position_and_back(grasp_page, artifacts):
     server, app, page = grasp_page
     grasp = app.tab(GraspTab)
     tab(page, "Grasp")
-    start = (0.5, 0.0, 0.1)
-    _type_position(page, start)
-    wait_for(lambda: np.allclose(grasp.position, start), what="the typed start position")
+    near_pose = (0.45, 0.1, 0.2)   # differs from where the drag test left the object
+    _type_position(page, near_pose)
+    wait_for(lambda: np.array_equal(grasp.position, near_pose), what="the typed near position")
     near = _wait_until_shown(page, grasp)
     assert near > NEAR, near
+    assert _glyph_rgb(server, grasp).max(axis=0)[1] > 150
 
-    _type_position(page, (2.0, 0.5, 1.5))
-    wait_for(lambda: np.allclose(grasp.position, (2.0, 0.5, 1.5)), what="the typed position")
+    far = (2.0, 0.5, 1.5)
+    _type_position(page, far)
+    wait_for(lambda: np.array_equal(grasp.position, far), what="the typed far position")
     assert _wait_until_shown(page, grasp) == 0.0
-    assert np.allclose(grasp._gizmo.position, (2.0, 0.5, 1.5))  # the gizmo follows the inputs
+    assert np.allclose(grasp._gizmo.position, far)  # the gizmo follows the inputs
+    assert np.all(_glyph_rgb(server, grasp) == RED)
     page.get_by_text("No grasp is in the reachable space here.").wait_for()
-    page.screenshot(path=str(artifacts / "app-grasp-typed-far.png"))
+    _screenshot(page, server, grasp, artifacts / "app-grasp-typed-far.png")
 
-    _type_position(page, start)
-    wait_for(lambda: np.allclose(grasp.position, start), what="the typed position back")
+    _type_position(page, near_pose)
+    wait_for(lambda: np.array_equal(grasp.position, near_pose), what="the typed position back")
     # The same pose and the same Monte Carlo draws (random_state=0): the same answer.
     assert _wait_until_shown(page, grasp) == near
