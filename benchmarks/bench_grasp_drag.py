@@ -1,14 +1,16 @@
 """The app's Grasp tab: time from a gizmo update to the redrawn scene (server side).
 
 The app opens the bundled Panda (its sampled reachable space, a K-component model, default 16)
-and the Grasp tab shows the mug (an 8-component grasp model). Each measurement is one call of
-the tab's gizmo handler with the gizmo moved along a drag path: it runs
-``qgmm.reachable_grasps``, redraws the object, the batched gripper glyphs and the readout, and
-solves IK for the best grasp and poses the robot — everything the server does between the
-browser's gizmo message and the scene messages it sends back (the browser's own render time and
-the network are not included). While dragging the tab takes the fast path (no refinement of the
-best grasp); it refines once on release. The peer, in the same process at the same poses, is
-``reachable_grasps`` alone, so the ratio is the cost of drawing and IK.
+and the Grasp tab shows the mug (an 8-component grasp model). Each measurement is one
+``GraspTab.set_pose(p, dragging=True)`` along a drag path: what the tab does for a gizmo
+"update" message (the gizmo handler only records the pose and hands this to a thread). It runs
+``qgmm.reachable_grasps``, moves the object, updates the batched gripper glyphs in place and
+the readout, solves IK for the best grasp and poses the robot: everything the server does
+between the browser's gizmo message and the scene messages it sends back (the browser's own
+render time and the network are not included). While dragging the tab takes the fast path (no
+refinement of the best grasp); the release ("end") refines once, timed separately. The peer,
+in the same process at the same poses, is ``reachable_grasps`` alone, so the ratio is the cost
+of drawing and IK.
 
     python benchmarks/bench_grasp_drag.py              # K = 16, 40 updates
     python benchmarks/bench_grasp_drag.py --quick      # K = 4, 8 updates
@@ -59,43 +61,45 @@ def main() -> None:
             raise SystemExit("the app did not fit its model in time")
         app.worker.idle(120)
         tab = app.tab(GraspTab)
-        tab.show.value = True
-        tab._on_show()
-
-        class Event:
-            target = tab._gizmo
-
+        tab.show.value = True  # draws the object, the glyphs and the robot once
+        if tab.last is None:
+            raise SystemExit("the Grasp tab gave no answer")
         path = [(0.35 + 0.4 * s, 0.25 * np.sin(4 * s), 0.1 + 0.1 * s)
                 for s in np.linspace(0.0, 1.0, n)]
-        drag, alone, loads = [], [], []
+        drag, alone, release, loads = [], [], [], []
         _, grasp = tab._grasp_model(tab.choice.value)
         tau = tab._threshold_for(app.model, app.state.model_version)
-        tab._gizmo.position = path[0]
-        tab._dragging = True  # as between the browser's drag-start and drag-end messages
-        tab._on_gizmo(Event())  # warm-up
-        for p in path:
-            tab._gizmo.position = p
+        tab.set_pose(path[0], dragging=True)  # warm-up
+        for i, p in enumerate(path):
             t0 = time.perf_counter()
-            tab._on_gizmo(Event())
+            tab.set_pose(p, dragging=True)
             drag.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             reachable_grasps(app.model, grasp, np.array(p), tab.wxyz, n_samples=1000,
                              threshold=tau, random_state=0, refine_steps=0)
             alone.append(time.perf_counter() - t0)
+            if i % 4 == 3:  # a release now and then: the refined update
+                t0 = time.perf_counter()
+                tab.set_pose(p, dragging=False)
+                release.append(time.perf_counter() - t0)
             loads.append(load1())
         fraction = tab.last.fraction
     finally:
         app.close()
         server.stop()
-    med_d, med_a = statistics.median(drag), statistics.median(alone)
-    tab._dragging = False
-    rows = [[f"gizmo update -> redrawn scene (reach K={K}, grasp K=8)", fmt_time(med_d),
-             f"{min(drag):.3g}-{max(drag):.3g}", fmt_time(float(np.percentile(drag, 90))),
-             f"{med_d / med_a:.1f}x peer", f"{max(loads):.1f}"],
-            ["  peer: reachable_grasps alone (n_samples=1000, no refinement)", fmt_time(med_a),
-             f"{min(alone):.3g}-{max(alone):.3g}", fmt_time(float(np.percentile(alone, 90))),
-             "1x", f"{max(loads):.1f}"]]
-    table = markdown_table(["what", "median", "spread (s)", "p90", "ratio", "load"], rows)
+    med_d, med_a, med_r = (statistics.median(v) for v in (drag, alone, release))
+
+    def row(what: str, v: list[float], ratio: str) -> list[str]:
+        return [what, fmt_time(statistics.median(v)), f"{min(v):.3g}-{max(v):.3g}",
+                fmt_time(float(np.percentile(v, 90))), ratio, f"{max(loads):.1f}"]
+
+    rows = [row(f"gizmo update -> redrawn scene (reach K={K}, grasp K=8), dragging", drag,
+                f"{med_d / med_a:.1f}x peer"),
+            row("  release: refined update (product density, 3 steps)", release,
+                f"{med_r / med_a:.1f}x peer"),
+            row("  peer: reachable_grasps alone (n_samples=1000, no refinement)", alone, "1x")]
+    table = markdown_table(["what", "median", "spread (s)", "p90", "ratio", "load (max)"],
+                           rows)
     emit(header + "\n" + table + f"\n\n{n} updates along a drag path; last reachable fraction "
          f"{fraction:.2f}.\n", args.out)
 

@@ -29,6 +29,16 @@ def test_roll_pitch_yaw_inverts_the_closed_form_and_ignores_the_sign(angles):
     np.testing.assert_allclose(readouts.rpy_deg(-q), angles, atol=1e-9)
 
 
+@pytest.mark.parametrize("angles", [(0, 0, 90), (30, -20, 10), (-170, 45, -60)])
+def test_quaternion_from_roll_pitch_yaw_is_the_closed_form_canonical(angles):
+    q = readouts.wxyz_from_rpy_deg(np.array(angles, float))
+    np.testing.assert_allclose(q, quat.canonical(_rpy_quaternion(*angles)), atol=1e-12)
+    assert q[0] >= 0
+    batch = readouts.wxyz_from_rpy_deg(np.array([angles, angles], float))
+    assert batch.shape == (2, 4)
+    np.testing.assert_allclose(readouts.rpy_deg(batch), [angles, angles], atol=1e-9)
+
+
 def test_axis_angle_in_degrees():
     axis = np.array([1.0, 2.0, 2.0]) / 3.0
     q = quat.from_rotvec(np.radians(120.0) * axis)
