@@ -74,6 +74,9 @@ def main() -> None:
             t0 = time.perf_counter()
             tab.set_pose(p, dragging=True)
             drag.append(time.perf_counter() - t0)
+            if tab.last_pose is None or not np.allclose(tab.last_pose[0], p):
+                raise SystemExit(f"the update for {p} was not drawn in the call (coalesced "
+                                 "into another thread's redraw): the timing would be empty")
             t0 = time.perf_counter()
             reachable_grasps(app.model, grasp, np.array(p), tab.wxyz, n_samples=1000,
                              threshold=tau, random_state=0, refine_steps=0)
