@@ -47,6 +47,7 @@ REFINE_STEPS = 3            # product-density refinement of the best grasp, when
 UPLOAD_GRASPS = 600         # grasps sampled for an uploaded mesh
 THRESHOLD_ROWS = 5000       # data rows of the threshold rule
 START_POSITION = (0.5, 0.0, 0.1)
+POSITION_DIGITS, RPY_DIGITS = 4, 2  # decimals of the pose inputs (0.1 mm, 0.01°)
 SPACE = Space(position=3, orientation="quaternion")
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 _BOX = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
@@ -222,8 +223,20 @@ class GraspTab(Tab):
         with self._pose_lock:
             position, wxyz = self.position.copy(), self.wxyz.copy()
         with self.app.quietly():
-            self.position_input.value = tuple(round(float(v), 4) for v in position)
-            self.rpy_input.value = tuple(round(float(v), 2) for v in rpy_deg(wxyz))
+            self.position_input.value = _shown(position, POSITION_DIGITS)
+            self.rpy_input.value = _shown(rpy_deg(wxyz), RPY_DIGITS)
+
+    def _typed_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pose in the inputs; what still shows the current pose (rounded) keeps its exact
+        value, so typing x does not round y, z or the orientation."""
+        with self._pose_lock:
+            position, wxyz = self.position.copy(), self.wxyz.copy()
+        typed = _finite_vector(self.position_input.value, 3, "object position (m)")
+        keep = np.array(_shown(position, POSITION_DIGITS)) == typed
+        rpy = _finite_vector(self.rpy_input.value, 3, "object roll, pitch, yaw (°)")
+        same_rpy = _shown(rpy_deg(wxyz), RPY_DIGITS) == tuple(float(v) for v in rpy)
+        return (np.where(keep, position, typed),
+                wxyz if same_rpy else wxyz_from_rpy_deg(rpy))
 
     def _on_pose_input(self, client: Any = None) -> None:
         if self.app.is_quiet():  # the inputs following the gizmo
@@ -232,8 +245,7 @@ class GraspTab(Tab):
         # pose at once makes the handler that runs last (it reads the latest values) win.
         with self._input_lock:
             try:
-                self._place(self.position_input.value, wxyz_from_rpy_deg(self.rpy_input.value),
-                            dragging=False)
+                self._place(*self._typed_pose(), dragging=False)
             except ValueError as exc:
                 self.app.notify("Pose not usable", str(exc), client)
                 self._show_pose_in_inputs()  # back to the last good pose
@@ -369,6 +381,11 @@ class GraspTab(Tab):
     def on_model(self, model: QGMM | None, record: Any) -> None:
         self._threshold = None
         self.update()
+
+
+def _shown(values: Any, digits: int) -> tuple[float, ...]:
+    """``values`` rounded as the pose inputs show them."""
+    return tuple(round(float(v), digits) for v in np.asarray(values, float))
 
 
 def _finite_vector(value: Any, n: int, what: str) -> np.ndarray:

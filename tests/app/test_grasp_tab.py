@@ -75,3 +75,27 @@ def test_a_position_that_is_not_three_finite_numbers_is_a_value_error(value):
 
 def test_three_finite_numbers_pass():
     np.testing.assert_array_equal(_finite_vector([0.5, 0, 0.1], 3, "p"), [0.5, 0.0, 0.1])
+
+
+class _Input:
+    def __init__(self, value) -> None:
+        self.value = value
+
+
+def test_typing_one_coordinate_keeps_the_others_exact():
+    from app.readouts import rpy_deg, wxyz_from_rpy_deg
+    from app.tabs.grasp import POSITION_DIGITS, RPY_DIGITS, _shown
+
+    tab = GraspTab.__new__(GraspTab)
+    tab._pose_lock = threading.Lock()
+    tab.position = np.array([0.123456789, -0.2000004, 0.3])
+    tab.wxyz = wxyz_from_rpy_deg(np.array([10.123456, -20.0, 30.0]))
+    shown = _shown(tab.position, POSITION_DIGITS)
+    tab.position_input = _Input((0.5, shown[1], shown[2]))            # the user typed x
+    tab.rpy_input = _Input(_shown(rpy_deg(tab.wxyz), RPY_DIGITS))     # as the inputs show it
+    position, wxyz = tab._typed_pose()
+    np.testing.assert_array_equal(position, [0.5, -0.2000004, 0.3])   # y, z not rounded
+    np.testing.assert_array_equal(wxyz, tab.wxyz)                     # nor the orientation
+    tab.rpy_input = _Input((0.0, 0.0, 90.0))                          # the user typed a yaw
+    _, wxyz = tab._typed_pose()
+    np.testing.assert_allclose(wxyz, [np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)], atol=1e-12)
