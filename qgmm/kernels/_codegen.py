@@ -35,9 +35,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from qgmm.kernels._em_numba import BLOCK, LANES, atan_nonneg, load_lanes, normalize_lanes
+from qgmm.kernels._em_numba import (BLOCK, FASTMATH, LANES, load_lanes, normalize_lanes,
+                                    rotvec_scale)
 
-_SERIAL = {{"cache": True, "fastmath": False, "error_model": "numpy", "nogil": True}}
+_SERIAL = {{"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "nogil": True}}
 _PARALLEL = {{**_SERIAL, "parallel": True}}
 '''
 
@@ -58,7 +59,7 @@ def _tangent(variables, ind: str) -> list[str]:
                 "vn = math.sqrt(rx * rx + ry * ry + rz * rz)",
                 # at w = ±0 the first non-zero of x, y, z gives the sign (q and -q agree)
                 "sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))",
-                "s = math.copysign(2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300), sw)",
+                "s = math.copysign(rotvec_scale(vn, rw), sw)",
                 f"z{t} = rx * s", f"z{t + 1} = ry * s", f"z{t + 2} = rz * s",
             ]
         else:

@@ -18,18 +18,37 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, prange
+from numba.core import types
+from numba.extending import intrinsic
 
 LANES = 32
 BLOCK = 1024  # samples per reduction block; a multiple of LANES
 LOG_2PI = math.log(2.0 * math.pi)
 
-_SERIAL = {"cache": True, "fastmath": False, "error_model": "numpy", "nogil": True}
+#: 'contract' lets LLVM fuse a * b + c into one FMA (one rounding instead of two): results
+#: move by an ulp, stay deterministic (the same code for every thread count and chunk) and the
+#: kernels take about a quarter less time. No reassociation: sums keep their written order.
+FASTMATH = {"contract"}
+_SERIAL = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "nogil": True}
 _PARALLEL = {**_SERIAL, "parallel": True}
 
 
-# Cephes' atan (rational approximation after range reduction, ~1 ulp): pure arithmetic,
-# so loops calling it vectorise (libm's atan is a scalar call).
+@intrinsic
+def int_bits_as_float(typingctx, bits):
+    """The float64 whose IEEE-754 bit pattern is the int64 ``bits`` (a vectorisable bitcast)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+# Cephes' atan coefficients: atan(x) = x + x z P(z) / Q(z), z = x^2, after reduction to
+# |x| <= tan(pi / 8) (~1 ulp). Pure arithmetic, so loops calling it vectorise (libm's atan is
+# a scalar call).
 _T3P8 = 2.41421356237309504880  # tan(3 pi / 8)
 _MOREBITS = 6.123233995736765886130e-17
 _P0, _P1, _P2, _P3, _P4 = (-8.750608600031904122785e-1, -1.615753718733365076637e1,
@@ -54,27 +73,48 @@ def atan_nonneg(x):
     return base + ((xr * (z * p / q) + xr) + extra)
 
 
-# Cephes' exp (Padé form after x = n ln2 + r) with 2^-n from a table of exact powers of two:
-# pure arithmetic and a table load, so the log-sum-exp loops vectorise.
-_EXP_C1 = 6.93145751953125e-1
-_EXP_C2 = 1.42860682030941723212e-6
-_EXP_P0, _EXP_P1, _EXP_P2 = (1.26177193074810590878e-4, 3.02994407707441961300e-2,
-                             9.99999999999999999910e-1)
-_EXP_Q0, _EXP_Q1, _EXP_Q2, _EXP_Q3 = (3.00198505138664455042e-6, 2.52448340349684104192e-3,
-                                      2.27265548208155028766e-1, 2.00000000000000000009e0)
-_POW2_NEG = 2.0 ** -np.arange(1080.0)  # 2^-n, exact (subnormal at the end)
+@njit(**_SERIAL)
+def rotvec_scale(vn, w):
+    """``2 atan(vn / |w|) / max(vn, 1e-300)`` for ``vn >= 0``: the factor taking the vector
+    part of a unit quaternion to its rotation vector (``qgmm.tangent.rotvec_into``).
+
+    ``atan_nonneg`` written over a common denominator: two divisions instead of four (the
+    divisions bound the log map's speed); within 1e-15 relative of numpy's arctan form.
+    """
+    a = abs(w)
+    big = vn > _T3P8 * a  # vn / a > tan(3 pi / 8), also at a = 0
+    mid = vn > 0.66 * a
+    num = -a if big else (vn - a if mid else vn)
+    den = vn if big else (vn + a if mid else a)
+    base = (0.5 * math.pi + _MOREBITS) if big else \
+        ((0.25 * math.pi + 0.5 * _MOREBITS) if mid else 0.0)
+    xr = num / den
+    z = xr * xr
+    p = (((_P0 * z + _P1) * z + _P2) * z + _P3) * z + _P4
+    q = ((((z + _Q0) * z + _Q1) * z + _Q2) * z + _Q3) * z + _Q4
+    return 2.0 * ((base + xr) * q + xr * z * p) / (q * max(vn, 1e-300))
+
+
+# exp(x) = 2^n exp(r), x = n ln2 + r (Cody-Waite), exp(r) by its Taylor polynomial of degree 13
+# (truncation < 5e-18 for |r| <= ln2 / 2), 2^n from the exponent bits (n split in two halves
+# so that 2^n reaches the subnormals): no division, no table, no call, so it vectorises.
+_LN2_HI = 6.93145751953125e-1
+_LN2_LO = 1.42860682030941723212e-6
+(_E2, _E3, _E4, _E5, _E6, _E7, _E8, _E9, _E10, _E11, _E12,
+ _E13) = (1.0 / math.factorial(i) for i in range(2, 14))
 
 
 @njit(**_SERIAL)
 def exp_nonpos(x):
     """``exp(x)`` for ``x <= 0`` (``-inf`` and anything below -745.2 give 0)."""
     xc = max(x, -745.0)
-    px = math.floor(1.4426950408889634 * xc + 0.5)
-    r = (xc - px * _EXP_C1) - px * _EXP_C2
-    rr = r * r
-    p = r * ((_EXP_P0 * rr + _EXP_P1) * rr + _EXP_P2)
-    e = 1.0 + 2.0 * (p / ((((_EXP_Q0 * rr + _EXP_Q1) * rr + _EXP_Q2) * rr + _EXP_Q3) - p))
-    out = e * _POW2_NEG[int(-px)]
+    n = math.floor(1.4426950408889634 * xc + 0.5)
+    r = (xc - n * _LN2_HI) - n * _LN2_LO
+    p = ((((((((((((_E13 * r + _E12) * r + _E11) * r + _E10) * r + _E9) * r + _E8) * r + _E7)
+                * r + _E6) * r + _E5) * r + _E4) * r + _E3) * r + _E2) * r + 1.0) * r + 1.0
+    ni = int(n)
+    half = ni >> 1
+    out = p * int_bits_as_float((half + 1023) << 52) * int_bits_as_float((ni - half + 1023) << 52)
     return out if x >= -745.2 else 0.0
 
 
@@ -113,10 +153,9 @@ def tangent_lanes(XT, means, k, kinds, aoff, toff, dims, Z):
                 ry = -qw * my + qx * mz + qy * mw - qz * mx
                 rz = -qw * mz - qx * my + qy * mx + qz * mw
                 vn = math.sqrt(rx * rx + ry * ry + rz * rz)
-                s = 2.0 * atan_nonneg(vn / abs(rw)) / max(vn, 1e-300)
                 # at w = ±0 the first non-zero of x, y, z gives the sign (q and -q agree)
                 sw = rw if rw != 0.0 else (rx if rx != 0.0 else (ry if ry != 0.0 else rz))
-                s = math.copysign(s, sw)
+                s = math.copysign(rotvec_scale(vn, rw), sw)
                 Z[t, b] = rx * s
                 Z[t + 1, b] = ry * s
                 Z[t + 2, b] = rz * s
@@ -179,11 +218,13 @@ def normalize_lanes(logp, top, lognorm):
             e = exp_nonpos(logp[k, b] - top[b])
             logp[k, b] = e
             lognorm[b] += e
+    for b in range(LANES):
+        total = lognorm[b]
+        lognorm[b] = math.log(total) + top[b]
+        top[b] = 1.0 / total  # one division per sample, not per component
     for k in range(K):
         for b in range(LANES):
-            logp[k, b] /= lognorm[b]
-    for b in range(LANES):
-        lognorm[b] = math.log(lognorm[b]) + top[b]
+            logp[k, b] *= top[b]
 
 
 @njit(**_PARALLEL)
