@@ -428,7 +428,12 @@ class QGMM:
         return self.fit(X, **fit_kwargs).predict(X)
 
     def _em(self, X, weights, params, callback, init, rng) -> dict:
-        return self._iterate(lambda p: self._em_step(X, weights, p),
+        K, N = self.n_components, X.shape[0]
+        # The (K, N) responsibilities kept for pass 2 when they fit the budget (otherwise
+        # pass 2 recomputes them chunk by chunk: same numbers, more time), allocated once
+        # per run: a fresh 128 MB array per iteration cost 0.1 s of page faults at N = 10^6.
+        kept = np.empty((K, N)) if K * N * 8 <= RESPONSIBILITY_BYTES else None
+        return self._iterate(lambda p: self._em_step(X, weights, p, kept),
                              lambda p: self._mean_log_likelihood(X, weights, p),
                              params, callback, init)
 
@@ -470,8 +475,13 @@ class QGMM:
         for start in range(0, N, step):
             yield slice(start, min(start + step, N))
 
-    def _em_step(self, X: Array, weights: Array, params) -> tuple[float, tuple]:
-        """One E-step + M-step. Returns the mean log-likelihood and the new parameters."""
+    def _em_step(self, X: Array, weights: Array, params, stored: Array | None
+                 ) -> tuple[float, tuple]:
+        """One E-step + M-step. Returns the mean log-likelihood and the new parameters.
+
+        ``stored``: a ``(K, N)`` work array for the responsibilities, or None to recompute
+        them in pass 2.
+        """
         space, K = self.space, self.n_components
         pi, means, covs = params
         prec = gaussian.precision_cholesky(covs, self.covariance_type)
@@ -479,16 +489,13 @@ class QGMM:
         log_pi = np.log(np.maximum(pi, 1e-300))
         N = X.shape[0]
         estep = _EStep(Charts(space, means), prec, log_det, log_pi, self.covariance_type)
-        # Keep the (K, N) responsibilities for pass 2 when they fit the budget;
-        # otherwise pass 2 recomputes them chunk by chunk (same numbers, more time).
-        stored = np.empty((K, N)) if K * N * 8 <= RESPONSIBILITY_BYTES else None
         stats = _MomentStats(space, K)
         ll_sum = 0.0
         worst = _WorstSamples(K)
         fused = kernels.compiled()  # numba kernels, or None for the numpy path below
         if fused is not None:
             ll_sum, stored, log_norm = fused.em_first_pass(space, estep, X, weights, stats,
-                                                           stored is not None)
+                                                           stored is not None, out=stored)
             worst.add(log_norm, 0)
         else:
             for sl in self._chunks(N):

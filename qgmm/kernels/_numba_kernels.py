@@ -129,16 +129,24 @@ def _small(a) -> np.ndarray:
 
 
 # ------------------------------------------------------------------- EM
-def em_first_pass(space, estep, X, weights, stats, store: bool):
+def em_first_pass(space, estep, X, weights, stats, store: bool, out=None):
     """Pass 1 of ``QGMM._em_step``: fills ``stats`` (a ``_MomentStats``) as its chunk loop would.
 
-    Returns ``(sum_n w_n log p(x_n), responsibilities (K, N) or None, log p (N,))``.
+    Returns ``(sum_n w_n log p(x_n), responsibilities (K, N) or None, log p (N,))``; when
+    ``store``, the responsibilities are written into ``out`` if given (a C-contiguous
+    float64 ``(K, N)`` work array reused across iterations), else into a new array.
     """
     lay = layout(space)
     X = _rows(X)
     means, prec, diag, log_det, log_pi = _estep_args(estep)
     N, K = X.shape[0], means.shape[0]
-    resp = np.empty((K, N)) if store else np.empty((1, 1))
+    if not store:
+        resp = np.empty((1, 1))
+    elif out is not None and out.shape == (K, N) and out.dtype == np.float64 \
+            and out.flags.c_contiguous and out.flags.writeable:
+        resp = out
+    else:
+        resp = np.empty((K, N))
     log_norm = np.empty(N)
     gen = lay.specialised(diag, X.shape[0] * means.shape[0])
     with _threads(X.shape[0] * means.shape[0] >= PARALLEL_MIN_PAIRS):
