@@ -274,6 +274,53 @@ def test_vectorisable_atan_and_exp_are_accurate():
     assert exp_nonpos(-np.inf) == 0.0 and exp_nonpos(-800.0) == 0.0 and exp_nonpos(0.0) == 1.0
 
 
+def test_rotation_vector_scale_equals_numpys_arctan_form():
+    # 2 atan(|v| / |w|) / |v| over a common denominator (two divisions): every branch of
+    # the argument reduction, its boundaries, the half turn (w = 0) and |v| = 0
+    from qgmm.kernels._em_numba import _T3P8, rotvec_scale
+
+    rng = np.random.default_rng(0)
+    angle = np.concatenate([rng.uniform(0, np.pi, 20000), np.geomspace(1e-300, 1e-3, 500),
+                            2 * np.arctan([0.66, _T3P8]), [0.0, np.pi]])
+    vn, w = np.sin(angle / 2), np.cos(angle / 2)
+    vn = np.concatenate([vn, np.nextafter(0.66 * w[-4:-2], [0, 3]), [1.0, 3.0]])
+    w = np.concatenate([w, w[-4:-2], [0.0, -2.0]])  # a half turn; a non-unit, negative w
+    got = np.array([rotvec_scale(a, b) for a, b in zip(vn, w, strict=True)])
+    with np.errstate(divide="ignore"):
+        want = 2 * np.arctan(vn / np.abs(w)) / np.maximum(vn, 1e-300)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=0)
+    assert got[np.flatnonzero(angle == 0.0)[0]] == 0.0  # v = 0: any finite scale is right
+    assert abs(got[-2] - np.pi) <= 1e-15 * np.pi  # a half turn: 2 (pi / 2) / |v|
+
+
+def test_first_pass_writes_the_responsibilities_into_the_given_work_array(pose_truth):
+    from types import SimpleNamespace
+
+    from qgmm import gaussian
+    from qgmm.mixture import _EStep, _MomentStats
+    from qgmm.tangent import Charts
+
+    space = pose_truth.space
+    X = _pose_data(pose_truth, 700, seed=9)
+    w = np.ones(len(X))
+    prec = gaussian.precision_cholesky(pose_truth.covariances_, "full")
+    estep = _EStep(Charts(space, pose_truth.means_), prec,
+                   gaussian.log_det_precision(prec, "full"), np.log(pose_truth.weights_), "full")
+    out = np.full((pose_truth.n_components, len(X)), np.nan)
+    stats = _MomentStats(space, pose_truth.n_components)
+    _, resp, log_norm = _numba_kernels.em_first_pass(space, estep, X, w, stats, True, out=out)
+    want_resp, want_log_norm = estep(np.ascontiguousarray(X.T))
+    assert resp is out
+    np.testing.assert_allclose(out, want_resp, rtol=0, atol=TOL)
+    np.testing.assert_allclose(log_norm, want_log_norm, rtol=TOL, atol=0)
+    wrong = np.empty((1, len(X)))  # a work array of the wrong shape is not used
+    _, resp, _ = _numba_kernels.em_first_pass(space, estep, X, w, SimpleNamespace(
+        nk=np.zeros(3), sums=np.zeros((3, 7)), scatter={"orientation": np.zeros((3, 4, 4))}),
+        True, out=wrong)
+    assert resp is not wrong
+    np.testing.assert_allclose(resp, want_resp, rtol=0, atol=TOL)
+
+
 def test_warm_up_in_a_background_thread_while_fitting(pose_truth):
     import threading
 

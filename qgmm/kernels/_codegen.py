@@ -35,8 +35,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from qgmm.kernels._em_numba import (BLOCK, FASTMATH, LANES, load_lanes, normalize_lanes,
-                                    rotvec_scale)
+from qgmm.kernels._em_numba import (BLOCK, FASTMATH, LANES, load_lanes,
+                                    normalize_lanes_from_top, rotvec_scale)
 
 _SERIAL = {{"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "nogil": True}}
 _PARALLEL = {{**_SERIAL, "parallel": True}}
@@ -74,7 +74,10 @@ def _load_means(A: int, name: str, ind: str) -> list[str]:
 def _log_joint_fn(variables, A: int, D: int, diag: bool) -> str:
     ind, inner = " " * 8, " " * 12
     lines = ["@njit(**_SERIAL)",
-             "def log_joint_lanes(XT, means, prec, log_det, log_pi, logp):",
+             "def log_joint_lanes(XT, means, prec, log_det, log_pi, logp, top):",
+             "    # logp (K, LANES) = log pi_k + log N_k of the lanes; top (LANES,) its maximum",
+             "    for b in range(LANES):",
+             "        top[b] = -np.inf",
              "    for k in range(means.shape[0]):"]
     lines += _load_means(A, "means", ind)
     if diag:
@@ -90,7 +93,9 @@ def _log_joint_fn(variables, A: int, D: int, diag: bool) -> str:
         else:  # (U_kᵀ z)_i = sum_{j <= i} U[j, i] z_j
             lines.append(f"{inner}y = " + " + ".join(f"u{j}_{i} * z{j}" for j in range(i + 1)))
         lines.append(f"{inner}maha += y * y")
-    lines.append(f"{inner}logp[k, b] = ((maha + {D * math.log(2.0 * math.pi)!r}) * -0.5 + ld) + lp")
+    lines.append(f"{inner}v = ((maha + {D * math.log(2.0 * math.pi)!r}) * -0.5 + ld) + lp")
+    lines.append(f"{inner}logp[k, b] = v")
+    lines.append(f"{inner}top[b] = max(top[b], v)")
     return "\n".join(lines) + "\n"
 
 
@@ -108,6 +113,7 @@ def first_pass(X, w, means, prec, log_det, log_pi, store, resp_out, lognorm_out)
         top = np.empty(LANES)
         lognorm = np.empty(LANES)
         wl = np.empty(LANES)
+        feat = np.empty(({G}, LANES))
         acc = np.zeros((K, {F}, LANES))
         ll_acc = np.zeros(LANES)
         start = blk * BLOCK
@@ -117,8 +123,9 @@ def first_pass(X, w, means, prec, log_det, log_pi, store, resp_out, lognorm_out)
             load_lanes(X, n0, nb, XT)
             for b in range(LANES):
                 wl[b] = w[n0 + b] if b < nb else 0.0
-            log_joint_lanes(XT, means, prec, log_det, log_pi, logp)
-            normalize_lanes(logp, top, lognorm)
+            log_joint_lanes(XT, means, prec, log_det, log_pi, logp, top)
+            normalize_lanes_from_top(logp, top, lognorm)
+{features}
             for k in range(K):
                 for b in range(LANES):
                     rw = logp[k, b] * wl[b]
@@ -175,8 +182,8 @@ def second_pass(X, w, new_means, use_stored, resp, old_means, prec, log_det, log
                     for b in range(LANES):
                         rr[k, b] = resp[k, n0 + b] if b < nb else 0.0
             else:
-                log_joint_lanes(XT, old_means, prec, log_det, log_pi, rr)
-                normalize_lanes(rr, top, lognorm)
+                log_joint_lanes(XT, old_means, prec, log_det, log_pi, rr, top)
+                normalize_lanes_from_top(rr, top, lognorm)
             for k in range(K):
 {means}
                 for b in range(LANES):
@@ -211,9 +218,9 @@ def score(X, means, prec, log_det, log_pi, mode, out_kn, out_n):
         for n0 in range(start, stop, LANES):
             nb = min(LANES, stop - n0)
             load_lanes(X, n0, nb, XT)
-            log_joint_lanes(XT, means, prec, log_det, log_pi, logp)
+            log_joint_lanes(XT, means, prec, log_det, log_pi, logp, top)
             if mode != 0:
-                normalize_lanes(logp, top, lognorm)
+                normalize_lanes_from_top(logp, top, lognorm)
                 for b in range(nb):
                     out_n[n0 + b] = lognorm[b]
             if mode != 2:
@@ -235,12 +242,17 @@ def source(variables: tuple, diag: bool) -> str:
             for c in range(a, a + d):
                 stats.append(f"{ind}acc[k, {f}, b] += rw * XT[{c}, b]")
                 f += 1
+    # the products q_r q_s of each sample, formed once for all components
+    features, g = [], 0
     for quat, a, _, _ in variables:
         if quat:
             for r in range(4):
                 for s in range(r, 4):
-                    stats.append(f"{ind}acc[k, {f}, b] += rw * (XT[{a + r}, b] * XT[{a + s}, b])")
+                    features.append(f"{' ' * 16}feat[{g}, b] = XT[{a + r}, b] * XT[{a + s}, b]")
+                    stats.append(f"{ind}acc[k, {f}, b] += rw * feat[{g}, b]")
                     f += 1
+                    g += 1
+    features = [" " * 12 + "for b in range(LANES):"] + features if features else []
     moments, p = [], 0
     for i in range(D):
         for j in ([i] if diag else range(i + 1)):
@@ -249,7 +261,7 @@ def source(variables: tuple, diag: bool) -> str:
     parts = [
         _HEADER.format(layout=variables, cov="diag" if diag else "full", helpers=_helpers_hash()),
         _log_joint_fn(variables, A, D, diag),
-        _FIRST.format(F=f, stats="\n".join(stats)),
+        _FIRST.format(F=f, G=max(g, 1), stats="\n".join(stats), features="\n".join(features)),
         _SECOND.format(P=p, means="\n".join(_load_means(A, "new_means", " " * 16)),
                        tangent="\n".join(_tangent(variables, ind)),
                        moments="\n".join(moments)),

@@ -209,6 +209,14 @@ def normalize_lanes(logp, top, lognorm):
     for k in range(K):
         for b in range(LANES):
             top[b] = max(top[b], logp[k, b])
+    normalize_lanes_from_top(logp, top, lognorm)
+
+
+@njit(**_SERIAL)
+def normalize_lanes_from_top(logp, top, lognorm):
+    """``normalize_lanes`` given ``top (LANES,)``, the maximum of ``logp`` over components
+    (overwritten)."""
+    K = logp.shape[0]
     for b in range(LANES):
         if not math.isfinite(top[b]):
             top[b] = 0.0
