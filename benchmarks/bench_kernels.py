@@ -82,6 +82,17 @@ def _em_per_iteration(backend, X, labels, K, iters, repeats):
         return per_iteration(lambda n: qgmm_fit(POSE, X, labels, K, n), iters, repeats)
 
 
+def _cpu_per_iteration(fit, iters):
+    """Process CPU seconds per EM iteration, ``(C(max_iter=iters) - C(1)) / (iters - 1)``: on a
+    shared machine the steadier figure for one thread (waiting for a core costs no CPU)."""
+    c0 = time.process_time()
+    _, n1, _, _ = fit(1)
+    c1 = time.process_time()
+    _, n, _, _ = fit(iters)
+    c2 = time.process_time()
+    return ((c2 - c1) - (c1 - c0)) / max(n - n1, 1)
+
+
 def section_em(rows, N, K, iters, repeats, thread_counts):
     X = make_pose_data(N, seed=1)
     E = flatten_poses(X)
@@ -102,6 +113,21 @@ def section_em(rows, N, K, iters, repeats, thread_counts):
         _row(rows, f"EM / iteration, N={N:.0e}, K={K} (sklearn on 6-D)", t, fast.median,
              "scikit-learn", sk.median, "<= 0.1" if big and t == 1 else "",
              fast.median / sk.median <= 0.1 if big and t == 1 else None, max(fast.load, sk.load))
+        if t == 1:
+            with _threads(t), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                cpu = {}
+                for b in ("numba", "numpy"):
+                    with qgmm.set_backend(b):
+                        cpu[b] = _cpu_per_iteration(
+                            lambda n: qgmm_fit(POSE, X, labels, K, n), iters)
+                cpu["sklearn"] = _cpu_per_iteration(lambda n: sklearn_fit(E, init, K, n), iters)
+            _row(rows, f"EM / iteration, N={N:.0e}, K={K}, process CPU time", t, cpu["numba"],
+                 "numpy path", cpu["numpy"], "<= 0.35" if big else "",
+                 cpu["numba"] / cpu["numpy"] <= 0.35 if big else None)
+            _row(rows, f"EM / iteration, N={N:.0e}, K={K}, process CPU time (sklearn on 6-D)",
+                 t, cpu["numba"], "scikit-learn", cpu["sklearn"], "<= 0.1" if big else "",
+                 cpu["numba"] / cpu["sklearn"] <= 0.1 if big else None)
 
 
 def section_big(rows, N, K, iters):
