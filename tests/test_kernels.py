@@ -293,6 +293,29 @@ def test_rotation_vector_scale_equals_numpys_arctan_form():
     assert abs(got[-2] - np.pi) <= 1e-15 * np.pi  # a half turn: 2 (pi / 2) / |v|
 
 
+def test_log_sum_exp_flushes_only_negligible_responsibilities():
+    # responsibilities below e^FLUSH_BELOW of the sample's largest are 0 (no subnormal
+    # arithmetic); the others and the log-normaliser are numpy's
+    from qgmm.kernels._em_numba import FLUSH_BELOW, LANES, normalize_lanes
+
+    rng = np.random.default_rng(1)
+    logp = rng.uniform(-50.0, 0.0, size=(4, LANES)) - 300.0
+    logp[0, :5] = -290.0  # the largest of these lanes
+    logp[1, :5] = logp[0, :5] + np.array([FLUSH_BELOW - 1, FLUSH_BELOW + 1, -700, -744, -1e4])
+    logp[2, 5] = -np.inf
+    want_norm = np.logaddexp.reduce(logp, axis=0)
+    want = np.exp(logp - want_norm)
+    got, top, norm = logp.copy(), np.empty(LANES), np.empty(LANES)
+    normalize_lanes(got, top, norm)
+    np.testing.assert_allclose(norm, want_norm, rtol=1e-15, atol=0)
+    flushed = logp - logp.max(axis=0) < FLUSH_BELOW
+    assert flushed.sum() == 5 and flushed[2, 5] and not flushed[1, 1]
+    assert np.all(got[flushed] == 0.0)
+    # (the reference loses ~ulp(300) = 6e-14 forming logp - norm)
+    np.testing.assert_allclose(got[~flushed], want[~flushed], rtol=1e-12, atol=0)
+    assert np.all(want[flushed] < 1e-249)
+
+
 def test_first_pass_writes_the_responsibilities_into_the_given_work_array(pose_truth):
     from types import SimpleNamespace
 

@@ -200,6 +200,15 @@ def log_joint_lanes(XT, means, prec, diag, log_det, log_pi, kinds, aoff, toff, d
             row[b] = ((row[b] + c) * -0.5 + ld) + lp
 
 
+#: Log responsibilities (relative to the largest of the sample) below which responsibilities
+#: are 0 (e^-575 ~ 1e-250): without it ~1 % of the sample-component pairs of a typical fit
+#: ran through subnormal numbers (a ~100-cycle microcode assist per operation on x86), which
+#: cost ~0.1 s per EM iteration at N = 10^6, K = 16. A dropped term changes no likelihood
+#: (below an ulp of the largest term) and no sum of a live component by more than ~1e-240
+#: relative (a component is dead below 1e-8 of the total weight).
+FLUSH_BELOW = -575.0
+
+
 @njit(**_SERIAL)
 def normalize_lanes(logp, top, lognorm):
     """Log-sum-exp over components: ``logp`` becomes responsibilities, ``lognorm`` (LANES,)."""
@@ -223,7 +232,8 @@ def normalize_lanes_from_top(logp, top, lognorm):
         lognorm[b] = 0.0
     for k in range(K):
         for b in range(LANES):
-            e = exp_nonpos(logp[k, b] - top[b])
+            d = logp[k, b] - top[b]
+            e = exp_nonpos(d) if d >= FLUSH_BELOW else 0.0
             logp[k, b] = e
             lognorm[b] += e
     for b in range(LANES):
