@@ -170,7 +170,7 @@ def test_other_layouts_equal_the_numpy_path(variant, covariance_type):
     _assert_same_fit(ref, fast)
 
 
-def test_euclidean_only_and_quaternion_only_spaces_equal_the_numpy_path():
+def test_euclidean_only_and_quaternion_only_spaces_equal_the_numpy_path(variant):
     rng = np.random.default_rng(5)
     cases = [(Space(x=3), rng.normal(size=(1200, 3))),
              (Space(q="quaternion"), Q.random(1200, rng))]
