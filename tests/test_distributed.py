@@ -34,8 +34,17 @@ def assert_same_fit(a, b, tol=TOL):
     for name in ("weights_", "means_", "covariances_"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=tol,
                                    err_msg=name)
-    # precisions of narrow components are large: relative
-    np.testing.assert_allclose(b.precisions_cholesky_, a.precisions_cholesky_, rtol=tol, atol=tol)
+    # The precision Cholesky factor is derived from the covariance: a relative change e of the
+    # covariance moves it by up to cond(covariance) * e (first-order perturbation of the
+    # inverse and of the Cholesky factor), e.g. 1e-9 for a component re-seeded on two points
+    # (rank one plus reg_covar, cond ~1e4) whose covariance agrees to 1e-16.
+    for k in range(a.n_components):
+        cov_a = a.covariances_[k] if a.covariances_.ndim == 3 else np.diag(a.covariances_[k])
+        cov_b = b.covariances_[k] if b.covariances_.ndim == 3 else np.diag(b.covariances_[k])
+        change = max(np.linalg.norm(cov_b - cov_a) / np.linalg.norm(cov_a), 1e-16)
+        moved = (np.linalg.norm(b.precisions_cholesky_[k] - a.precisions_cholesky_[k])
+                 / np.linalg.norm(a.precisions_cholesky_[k]))
+        assert moved <= 4 * np.linalg.cond(cov_a) * change, (k, moved, change)
     np.testing.assert_allclose(b.history_, a.history_, rtol=0, atol=tol)
     assert abs(a.lower_bound_ - b.lower_bound_) < tol
     assert (a.n_iter_, a.converged_) == (b.n_iter_, b.converged_)
