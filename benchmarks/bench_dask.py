@@ -28,7 +28,6 @@ of the client. The folder is deleted at the end unless ``--keep-store``.
 
 from __future__ import annotations
 
-import resource
 import shutil
 import sys
 import tempfile
@@ -110,9 +109,17 @@ def fit(X, K: int, iters: int, means, **kwargs) -> tuple[QGMM, Stamps, float]:
 
 
 def worker_peak_rss(client) -> list[float]:
-    """Peak RSS (GiB) of each worker process."""
-    peaks = client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-    return [v / 2**20 for _, v in sorted(peaks.items())]
+    """Peak RSS (GiB) of each worker process: VmHWM, which starts afresh with the worker's
+    address space (``ru_maxrss`` survives exec on Linux, so a worker spawned by a client that
+    had grown to 2.6 GiB reported 2.6 GiB whatever it used)."""
+    def vm_hwm() -> int:  # defined here so that it pickles by value for the workers
+        for line in open("/proc/self/status").read().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+        return 0
+
+    peaks = client.run(vm_hwm)
+    return [v / 2**30 for _, v in sorted(peaks.items())]
 
 
 def busiest_worker_time(records, t_start: float, t_stop: float) -> float:
@@ -221,7 +228,8 @@ def part_memory_vs_cluster(args) -> str:
             f"(b) {np.median(overheads):.3f} s = interval minus the busiest worker's task time "
             f"on the real data (median over {len(overheads)} iterations).",
             "", f"1-minute load average during the runs: {max(loads):.2f} (highest seen); "
-            "8 sessions share the 2 CPUs, so ratios matter more than seconds.", ""]
+            "the client, scheduler and workers count in it (2 CPUs); ratios matter more than "
+            "seconds.", ""]
     return "\n".join(text)
 
 

@@ -132,8 +132,10 @@ def section_em(rows, N, K, iters, repeats, thread_counts):
 
 def section_big(rows, N, K, iters):
     X = make_pose_data(N, seed=1)
-    labels = hard_labels(flatten_poses(X[:200_000]), K, seed=2)
-    labels = np.resize(labels, N)  # any valid starting partition: only the iterations are timed
+    # the library's default start (greedy k-means++ on a subsample), as a user gets it; the
+    # partition tiled from a subsample's labels used before made every component a blur of
+    # all clusters (3.46 s per iteration against 2.53 s in back-to-back runs at load 1.2)
+    labels = None
     with _threads(2), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with qgmm.set_backend("numba"):
