@@ -47,20 +47,17 @@ def time_limit(seconds):
 
 
 def test_joint_cycle_not_through_the_root_is_an_error_not_a_hang(tmp_path):
-    with time_limit(30):
-        _cycles(tmp_path)
-
-
-def _cycles(tmp_path):
     text = PANDA.replace('<child link="panda_link1"/>', '<child link="panda_link0"/>', 1)
-    with pytest.raises(ValueError, match=r"bad.urdf: the joints \['panda_joint1'\] form a cycle"):
-        load(tmp_path, text)
     # a longer cycle: link3 -> link1 closes link1 -> link2 -> link3
     longer = PANDA.replace('<parent link="panda_link0"/>\n    <child link="panda_link1"/>',
                            '<parent link="panda_link3"/>\n    <child link="panda_link1"/>', 1)
     assert longer != PANDA
-    with pytest.raises(ValueError, match="form a cycle through the links"):
-        load(tmp_path, longer)
+    with time_limit(30):
+        with pytest.raises(ValueError,
+                           match=r"bad.urdf: the joints \['panda_joint1'\] form a cycle"):
+            load(tmp_path, text)
+        with pytest.raises(ValueError, match="form a cycle through the links"):
+            load(tmp_path, longer)
 
 
 def test_qgmm_reachable_on_a_cyclic_urdf_exits_2_without_hanging(tmp_path):

@@ -120,7 +120,8 @@ def test_model_file_with_huge_covariances_samples_finite_or_errors(tmp_path, mod
         m = qgmm.load(path)
         return m.sample(50, random_state=0)
 
-    classify(run, ["covariance", "overflow"])
+    # loaded, and the samples are finite unit-quaternion poses (classify checks the output)
+    assert classify(run, ["covariance", "overflow"]) == "accepted"
 
 
 def test_load_rejects_non_path_argument():
@@ -286,7 +287,7 @@ def test_zero_row_npz_is_clean_error(tmp_path):
 def test_csv_long_cell_is_clean_error(tmp_path):
     path = tmp_path / "long.csv"
     path.write_text("x,y,z\n1,2,3\n" + "x" * 200_000 + ",2,3\n")
-    classify(lambda: load_poses(path), [path.name])
+    assert classify(lambda: load_poses(path), [path.name]) == "error"
 
 
 def test_pose_quaternion_overflow(tmp_path):
@@ -339,19 +340,19 @@ def test_urdf_non_finite_origin(tmp_path, panda_text, attr):
     text = panda_text.replace(f'{key}="0 0 0.333"' if key == "xyz" else 'rpy="0 0 0"/>\n    '
                               '<axis', (attr if key == "xyz" else attr + "/>\n    <axis"), 1)
     path = _urdf(tmp_path, text)
-    classify(lambda: _fk_all(path), [path.name])
+    assert classify(lambda: _fk_all(path), [path.name]) == "error"
 
 
 @pytest.mark.parametrize("axis", ["1e308 1e308 0", "1 0 0 0", "0 0 0", "nan 0 1"])
 def test_urdf_bad_axis(tmp_path, panda_text, axis):
     path = _urdf(tmp_path, panda_text.replace('<axis xyz="0 0 1"/>', f'<axis xyz="{axis}"/>', 1))
-    classify(lambda: _fk_all(path), [path.name])
+    assert classify(lambda: _fk_all(path), [path.name]) == "error"
 
 
 @pytest.mark.parametrize("limits", ['lower="-1e308" upper="1e308"', 'lower="nan" upper="1"'])
 def test_urdf_huge_or_nan_limits(tmp_path, panda_text, limits):
     path = _urdf(tmp_path, panda_text.replace('lower="-2.8973" upper="2.8973"', limits, 1))
-    classify(lambda: _fk_all(path), [path.name])
+    assert classify(lambda: _fk_all(path), [path.name]) == "error"
 
 
 def test_urdf_duplicate_joint_name_is_clean_error(tmp_path, panda_text):
