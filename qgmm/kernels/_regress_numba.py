@@ -61,6 +61,19 @@ def _residual(S, v, tmp):
     return res
 
 
+@njit(inline="always", **_SERIAL)
+def _power_step(P, v, tmp):
+    """One power-iteration step ``v <- P v / |P v|`` on 4-vectors (``tmp``: work)."""
+    for i in range(4):
+        s = 0.0
+        for j in range(4):
+            s += P[i, j] * v[j]
+        tmp[i] = s
+    norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
+    for i in range(4):
+        v[i] = tmp[i] / norm
+
+
 @njit(**_SERIAL)
 def _markley(S, v, P, Q, tmp):
     """Top eigenvector of the 4x4 scatter ``S`` from the start ``v`` (in place), canonical."""
@@ -78,26 +91,12 @@ def _markley(S, v, P, Q, tmp):
             for j in range(4):
                 P[i, j] = Q[i, j]
     for _ in range(4):
-        for i in range(4):
-            s = 0.0
-            for j in range(4):
-                s += P[i, j] * v[j]
-            tmp[i] = s
-        norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
-        for i in range(4):
-            v[i] = tmp[i] / norm
+        _power_step(P, v, tmp)
     res = _residual(S, v, tmp)
     for _ in range(EXTRA_POWER_STEPS):  # close top eigenvalues: more steps before eigh
         if res <= 1e-24:
             break
-        for i in range(4):
-            s = 0.0
-            for j in range(4):
-                s += P[i, j] * v[j]
-            tmp[i] = s
-        norm = math.sqrt(tmp[0] ** 2 + tmp[1] ** 2 + tmp[2] ** 2 + tmp[3] ** 2)
-        for i in range(4):
-            v[i] = tmp[i] / norm
+        _power_step(P, v, tmp)
         res = _residual(S, v, tmp)
     if not res <= 1e-24:  # |S v - (vᵀ S v) v| > 1e-12 still (or NaN): eigh
         _, vectors = np.linalg.eigh(S)
