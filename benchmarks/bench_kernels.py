@@ -45,6 +45,7 @@ from common import (
     flatten_poses,
     fmt_time,
     hard_labels,
+    latency,
     load1,
     make_pose_data,
     markdown_table,
@@ -156,17 +157,6 @@ def section_big(rows, N, K, iters):
     print(markdown_table(HEADERS, rows[-1:]).splitlines()[-1], flush=True)
 
 
-def _latency(fn, calls):
-    for _ in range(20):
-        fn()
-    times = np.empty(calls)
-    for i in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times[i] = time.perf_counter() - t0
-    return float(np.median(times))
-
-
 def _alternating(fns, repeats, calls=1):
     """Fastest turn's wall and thread-CPU seconds per call of each ``{backend: fn}``, the
     backends taking turns (``calls`` calls per turn), so that a load change hits both
@@ -236,7 +226,7 @@ def section_fk(rows, N, calls, repeats, thread_counts):
             res = {}
             for backend in ("numba", "numpy"):
                 with qgmm.set_backend(backend):
-                    one = _latency(lambda: robot.fk(q1), calls)
+                    one = latency(lambda: robot.fk(q1), calls)[0]
                     batch = median_time(lambda: robot.fk(Q), repeats)
                 res[backend] = (one, batch)
             (f1, fb), (n1, nb) = res["numba"], res["numpy"]

@@ -38,6 +38,7 @@ from common import (
     flatten_poses,
     fmt_n,
     fmt_time,
+    latency,
     load1,
     make_pose_data,
     markdown_table,
@@ -50,18 +51,6 @@ from qgmm import QGMM, Space
 POSE = Space(position=3, orientation="quaternion")
 EUCLID = Space(p=3, r=3)
 HEADERS = ["model", "what", "time", "per query", "target", "met", "reps", "load"]
-
-
-def latency(fn, calls: int, warmup: int = 20) -> tuple[float, float, float]:
-    """(median, 90th percentile) seconds of single calls, and the highest load seen."""
-    for _ in range(warmup):
-        fn()
-    times = np.empty(calls)
-    for i in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times[i] = time.perf_counter() - t0
-    return float(np.median(times)), float(np.percentile(times, 90)), load1()
 
 
 def regress_means_only(model, inputs, output):

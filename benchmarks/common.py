@@ -234,6 +234,19 @@ class Timing:
         return max(self.loads) if self.loads else float("nan")
 
 
+def latency(fn, calls: int, warmup: int = 20) -> tuple[float, float, float]:
+    """(median, 90th percentile) seconds of ``calls`` single calls of ``fn`` after ``warmup``
+    untimed ones, and the 1-minute load average after them."""
+    for _ in range(warmup):
+        fn()
+    times = np.empty(calls)
+    for i in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times[i] = time.perf_counter() - t0
+    return float(np.median(times)), float(np.percentile(times, 90)), load1()
+
+
 def median_time(fn: Callable[[], object], repeats: int = 3, warmup: int = 1) -> Timing:
     """Call ``fn`` ``warmup`` times untimed, then ``repeats`` times timed with ``perf_counter``."""
     for _ in range(warmup):
