@@ -12,12 +12,14 @@ import sys
 
 import numpy as np
 import pytest
+from numba_threads import numba_threads
 
 import qgmm
 from qgmm import QGMM, Space, kernels
 from qgmm import quaternion as Q
 
 numba = pytest.importorskip("numba", reason="numba kernels need the optional extra qgmm[fast]")
+
 from qgmm.kernels import _codegen, _numba_kernels  # noqa: E402
 
 TOL = 1e-10
@@ -201,15 +203,10 @@ def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth, monkeypat
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
     fits = []
-    before = numba.get_num_threads()
-    try:
-        for threads, chunk in ((1, 2048), (2, 2048), (2, 100)):
-            numba.set_num_threads(threads)
-            with qgmm.set_backend("numba"):
-                fits.append(QGMM(pose_truth.space, 3, random_state=7, tol=0.0, max_iter=5,
-                                 chunk_size=chunk).fit(X))
-    finally:
-        numba.set_num_threads(before)
+    for threads, chunk in ((1, 2048), (2, 2048), (2, 100)):
+        with numba_threads(threads):
+            fits.append(QGMM(pose_truth.space, 3, random_state=7, tol=0.0, max_iter=5,
+                             chunk_size=chunk).fit(X))
     a = fits[0]
     for b in fits[1:]:
         np.testing.assert_allclose(b.means_, a.means_, rtol=1e-12, atol=0)

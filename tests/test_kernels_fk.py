@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from numba_threads import numba_threads
 from test_robot import SYNTHETIC, erd
 
 import qgmm
@@ -79,14 +80,9 @@ def test_fk_does_not_depend_on_the_thread_count(robots, monkeypatch):
     monkeypatch.setattr(_numba_kernels, "PARALLEL_MIN_CONFIGURATIONS", 0)
     robot = robots[0]
     qs = robot.random_configurations(1000, 1)
-    before = numba.get_num_threads()
     out = []
-    try:
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            with qgmm.set_backend("numba"):
-                out.append(robot.fk(qs))
-    finally:
-        numba.set_num_threads(before)
+    for threads in (1, 2):
+        with numba_threads(threads):
+            out.append(robot.fk(qs))
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from known_models import make_model, random_spd
+from numba_threads import numba_threads
 
 import qgmm
 from qgmm import Space, kernels
@@ -114,16 +115,11 @@ def test_regression_does_not_depend_on_the_thread_count(pose_truth, monkeypatch)
     P = rng.normal(scale=0.5, size=(3000, 3))
     mixed = _model(Space(t=1, q1="quaternion", p=2, q2="quaternion"), 5, seed=2)
     Q1, T = Q.random(1500, rng), rng.normal(size=1500)
-    before = numba.get_num_threads()
     out = []
-    try:
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            with qgmm.set_backend("numba"):
-                out.append((pose_truth.regress({"position": P}, "orientation"),
-                            mixed.regress({"q1": Q1, "t": T}, ["q2", "p"])))
-    finally:
-        numba.set_num_threads(before)
+    for threads in (1, 2):
+        with numba_threads(threads):
+            out.append((pose_truth.regress({"position": P}, "orientation"),
+                        mixed.regress({"q1": Q1, "t": T}, ["q2", "p"])))
     for a, b in zip(out[0], out[1], strict=True):
         np.testing.assert_array_equal(a.mean, b.mean)
         np.testing.assert_array_equal(a.covariance, b.covariance)
