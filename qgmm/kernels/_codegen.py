@@ -36,7 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from qgmm.kernels._em_numba import (BLOCK, FASTMATH, LANES, load_lanes,
-                                    normalize_lanes_from_top, rotvec_scale)
+                                    normalize_lanes_from_top, rotvec_scale, sum_blocks)
 
 _SERIAL = {{"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "nogil": True}}
 _PARALLEL = {{**_SERIAL, "parallel": True}}
@@ -148,12 +148,10 @@ def first_pass(X, w, means, prec, log_det, log_pi, store, resp_out, lognorm_out)
         for b in range(LANES):
             s += ll_acc[b]
         ll_part[blk] = s
-    moments = np.zeros((K, {F}))
     ll = 0.0
     for blk in range(nblk):
-        moments += partial[blk]
         ll += ll_part[blk]
-    return ll, moments
+    return ll, sum_blocks(partial)
 '''
 
 _SECOND = '''
@@ -196,10 +194,7 @@ def second_pass(X, w, new_means, use_stored, resp, old_means, prec, log_det, log
                 for b in range(LANES):
                     s += acc[k, p, b]
                 partial[blk, k, p] = s
-    out = np.zeros((K, {P}))
-    for blk in range(nblk):
-        out += partial[blk]
-    return out
+    return sum_blocks(partial)
 '''
 
 _SCORE = '''

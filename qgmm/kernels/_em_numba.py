@@ -245,6 +245,23 @@ def normalize_lanes_from_top(logp, top, lognorm):
             logp[k, b] *= top[b]
 
 
+@njit(**_SERIAL)
+def sum_blocks(partial):
+    """``partial (nblk, K, F)`` summed over blocks in index order, ``(K, F)``.
+
+    A serial loop on purpose: written as ``out += partial[blk]`` inside a ``parallel=True``
+    kernel, each of the ``nblk`` additions became a parallel region of its own, and waking
+    the threads ~1000 times per pass cost more than the pass gained from the second thread.
+    """
+    nblk, K, F = partial.shape
+    out = np.zeros((K, F))
+    for blk in range(nblk):
+        for k in range(K):
+            for f in range(F):
+                out[k, f] += partial[blk, k, f]
+    return out
+
+
 @njit(**_PARALLEL)
 def em_first_pass(X, w, means, prec, diag, log_det, log_pi, kinds, aoff, toff, dims,
                   ecols, qcols, store, resp_out, lognorm_out):
@@ -323,12 +340,10 @@ def em_first_pass(X, w, means, prec, diag, log_det, log_pi, kinds, aoff, toff, d
         for b in range(LANES):
             s += ll_acc[b]
         ll_part[blk] = s
-    moments = np.zeros((K, F))
     ll = 0.0
     for blk in range(nblk):
-        moments += partial[blk]
         ll += ll_part[blk]
-    return ll, moments
+    return ll, sum_blocks(partial)
 
 
 @njit(**_PARALLEL)
@@ -393,10 +408,7 @@ def em_second_pass(X, w, new_means, diag, kinds, aoff, toff, dims, use_stored, r
                 for b in range(LANES):
                     s += acc[k, p, b]
                 partial[blk, k, p] = s
-    out = np.zeros((K, P))
-    for blk in range(nblk):
-        out += partial[blk]
-    return out
+    return sum_blocks(partial)
 
 
 @njit(**_PARALLEL)
