@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from qgmm.kernels._em_numba import (BLOCK, FASTMATH, LANES, load_lanes,
+from qgmm.kernels._em_numba import (BLOCK, FASTMATH, GROUPS, LANES, load_lanes,
                                     normalize_lanes_from_top, rotvec_scale, sum_blocks)
 
 _SERIAL = {{"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "nogil": True}}
@@ -108,36 +108,39 @@ def first_pass(X, w, means, prec, log_det, log_pi, store, resp_out, lognorm_out)
     partial = np.zeros((nblk, K, {F}))
     ll_part = np.zeros(nblk)
     for blk in prange(nblk):
-        XT = np.empty((A, LANES))
-        logp = np.empty((K, LANES))
+        XT = np.empty((GROUPS, A, LANES))
+        logp = np.empty((GROUPS, K, LANES))
         top = np.empty(LANES)
         lognorm = np.empty(LANES)
-        wl = np.empty(LANES)
-        feat = np.empty(({G}, LANES))
+        wl = np.empty((GROUPS, LANES))
+        feat = np.empty((GROUPS, {G}, LANES))
         acc = np.zeros((K, {F}, LANES))
         ll_acc = np.zeros(LANES)
         start = blk * BLOCK
         stop = min(start + BLOCK, N)
-        for n0 in range(start, stop, LANES):
-            nb = min(LANES, stop - n0)
-            load_lanes(X, n0, nb, XT)
-            for b in range(LANES):
-                wl[b] = w[n0 + b] if b < nb else 0.0
-            log_joint_lanes(XT, means, prec, log_det, log_pi, logp, top)
-            normalize_lanes_from_top(logp, top, lognorm)
+        for g0 in range(start, stop, GROUPS * LANES):
+            for j in range(GROUPS):
+                n0 = g0 + j * LANES
+                nb = max(0, min(LANES, stop - n0))
+                load_lanes(X, n0 if nb > 0 else start, nb, XT[j])  # a group past the end: weight 0
+                for b in range(LANES):
+                    wl[j, b] = w[n0 + b] if b < nb else 0.0
+                log_joint_lanes(XT[j], means, prec, log_det, log_pi, logp[j], top)
+                normalize_lanes_from_top(logp[j], top, lognorm)
 {features}
+                for b in range(LANES):
+                    ll_acc[b] += wl[j, b] * lognorm[b]
+                if store:
+                    for k in range(K):
+                        for b in range(nb):
+                            resp_out[k, n0 + b] = logp[j, k, b]
+                for b in range(nb):
+                    lognorm_out[n0 + b] = lognorm[b]
+            # the statistics of GROUPS lane groups at once: a quarter of the accumulator traffic
             for k in range(K):
                 for b in range(LANES):
-                    rw = logp[k, b] * wl[b]
+{weights}
 {stats}
-            for b in range(LANES):
-                ll_acc[b] += wl[b] * lognorm[b]
-            if store:
-                for k in range(K):
-                    for b in range(nb):
-                        resp_out[k, n0 + b] = logp[k, b]
-            for b in range(nb):
-                lognorm_out[n0 + b] = lognorm[b]
         for k in range(K):
             for f in range({F}):
                 s = 0.0
@@ -225,17 +228,30 @@ def score(X, means, prec, log_det, log_pi, mode, out_kn, out_n):
 '''
 
 
+def _tree(terms: list[str]) -> str:
+    """``terms`` summed as a balanced tree of ``+`` (a fixed order: results do not depend on
+    the number of threads)."""
+    while len(terms) > 1:
+        terms = [f"({terms[i]} + {terms[i + 1]})" if i + 1 < len(terms) else terms[i]
+                 for i in range(0, len(terms), 2)]
+    return terms[0]
+
+
 def source(variables: tuple, diag: bool) -> str:
     """Module source for ``variables`` = ((is_quaternion, a, t, d), ...) and the covariance type."""
     A = sum(d for _, _, _, d in variables)
     D = sum(3 if q else d for q, _, _, d in variables)
     ind = " " * 20
-    stats = [f"{ind}acc[k, 0, b] += rw"]
+    from ._em_numba import GROUPS
+
+    folded = lambda term: _tree([term(j) for j in range(GROUPS)])  # noqa: E731
+    stats = [f"{ind}acc[k, 0, b] += " + folded(lambda j: f"rw{j}")]
     f = 1
     for quat, a, _, d in variables:
         if not quat:
             for c in range(a, a + d):
-                stats.append(f"{ind}acc[k, {f}, b] += rw * XT[{c}, b]")
+                stats.append(f"{ind}acc[k, {f}, b] += "
+                             + folded(lambda j, c=c: f"rw{j} * XT[{j}, {c}, b]"))
                 f += 1
     # the products q_r q_s of each sample, formed once for all components
     features, g = [], 0
@@ -243,11 +259,14 @@ def source(variables: tuple, diag: bool) -> str:
         if quat:
             for r in range(4):
                 for s in range(r, 4):
-                    features.append(f"{' ' * 16}feat[{g}, b] = XT[{a + r}, b] * XT[{a + s}, b]")
-                    stats.append(f"{ind}acc[k, {f}, b] += rw * feat[{g}, b]")
+                    features.append(
+                        f"{' ' * 20}feat[j, {g}, b] = XT[j, {a + r}, b] * XT[j, {a + s}, b]")
+                    stats.append(f"{ind}acc[k, {f}, b] += "
+                                 + folded(lambda j, g=g: f"rw{j} * feat[{j}, {g}, b]"))
                     f += 1
                     g += 1
-    features = [" " * 12 + "for b in range(LANES):"] + features if features else []
+    features = [" " * 16 + "for b in range(LANES):"] + features if features else []
+    weights = [f"{ind}rw{j} = logp[{j}, k, b] * wl[{j}, b]" for j in range(GROUPS)]
     moments, p = [], 0
     for i in range(D):
         for j in ([i] if diag else range(i + 1)):
@@ -256,7 +275,8 @@ def source(variables: tuple, diag: bool) -> str:
     parts = [
         _HEADER.format(layout=variables, cov="diag" if diag else "full", helpers=_helpers_hash()),
         _log_joint_fn(variables, A, D, diag),
-        _FIRST.format(F=f, G=max(g, 1), stats="\n".join(stats), features="\n".join(features)),
+        _FIRST.format(F=f, G=max(g, 1), stats="\n".join(stats), features="\n".join(features),
+                      weights="\n".join(weights)),
         _SECOND.format(P=p, means="\n".join(_load_means(A, "new_means", " " * 16)),
                        tangent="\n".join(_tangent(variables, ind)),
                        moments="\n".join(moments)),

@@ -24,7 +24,9 @@ from numba.core import types
 from numba.extending import intrinsic
 
 LANES = 32
-BLOCK = 1024  # samples per reduction block; a multiple of LANES
+BLOCK = 1024  # samples per reduction block; a multiple of GROUPS * LANES
+#: Lane groups whose statistics the generated kernels add to the accumulators at once.
+GROUPS = 4
 LOG_2PI = math.log(2.0 * math.pi)
 
 #: 'contract' lets LLVM fuse a * b + c into one FMA (one rounding instead of two): results
