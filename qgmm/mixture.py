@@ -496,7 +496,7 @@ class QGMM:
         if fused is not None:
             ll_sum, stored, log_norm = fused.em_first_pass(space, estep, X, weights, stats,
                                                            stored is not None, out=stored)
-            worst.add(log_norm, 0)
+            worst.add_later(log_norm)  # the whole pass's values: sorted only if a component died
         else:
             for sl in self._chunks(N):
                 XT = np.ascontiguousarray(X[sl].T)
@@ -1123,6 +1123,7 @@ class _WorstSamples:
         self.K = K
         self.values = np.empty(0)
         self.index = np.empty(0, dtype=np.intp)
+        self.pending: Array | None = None
 
     def add(self, log_norm: Array, offset: int) -> None:
         k = min(self.K, log_norm.shape[0])
@@ -1132,7 +1133,16 @@ class _WorstSamples:
         keep = np.argsort(values, kind="stable")[: self.K]
         self.values, self.index = values[keep], index[keep]
 
+    def add_later(self, log_norm: Array) -> None:
+        """``add(log_norm, 0)`` when the indices are first asked for: a partition of all N
+        values costs ~7 ms per 10^6 samples, and only an iteration with a dead component needs
+        it."""
+        self.pending = log_norm
+
     def indices(self) -> NDArray[np.intp]:
+        if self.pending is not None:
+            pending, self.pending = self.pending, None
+            self.add(pending, 0)
         return self.index
 
 

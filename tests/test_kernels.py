@@ -214,6 +214,26 @@ def test_thread_count_and_chunk_size_do_not_change_the_fit(pose_truth, monkeypat
         np.testing.assert_allclose(b.history_, a.history_, rtol=1e-12, atol=0)
 
 
+def test_a_dead_component_is_reseeded_on_the_same_sample_as_on_the_numpy_path(pose_truth):
+    # the compiled pass 1 hands all N log-likelihoods to the re-seeding, which sorts them only
+    # when a component has died; it must pick the sample the numpy chunk loop picks
+    from qgmm import DegenerateComponentWarning
+
+    X = _pose_data(pose_truth, 3000, seed=11)
+    X[1234, :3] += 5.0  # the one sample far from every component
+    far = X[0].copy()
+    far[:3] += 1e3
+    means = np.vstack([X[:2], far])  # the third component starts far from all data
+    fits = []
+    for backend in ("numpy", "numba"):
+        with qgmm.set_backend(backend), pytest.warns(DegenerateComponentWarning):
+            fits.append(QGMM(pose_truth.space, 3, means_init=means, max_iter=1,
+                             tol=0.0).fit(X))
+    ref, fast = fits
+    np.testing.assert_array_equal(fast.means_[2], X[1234])
+    np.testing.assert_allclose(fast.means_, ref.means_, rtol=0, atol=TOL)
+
+
 def test_fit_is_deterministic_and_the_callback_can_stop(pose_truth):
     X = _pose_data(pose_truth, 1500, seed=4)
     with qgmm.set_backend("numba"):
