@@ -184,14 +184,22 @@ def test_bundled_grasp_sets(meshes):
 
 
 def test_box_grasp_set_regenerates():
-    """The generating script gives the committed mesh and grasps (the box: fast)."""
+    """The generating script gives the committed meshes and the box's grasps (fast)."""
     spec = importlib.util.spec_from_file_location("make_objects", asset_root() / "make_objects.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     for name in ("box", "bottle", "mug"):
         fresh, stored = module.build(name), trimesh.load(object_mesh(name))
-        assert np.allclose(np.sort(fresh.vertices, axis=0), np.sort(stored.vertices, axis=0),
-                           atol=1e-6), name
+        # the same solid, not the same vertex list: manifold3d's booleans (the mug) triangulate
+        # it differently on different CPUs (663 vertices on the Xeon that wrote the file, 630
+        # on an AMD EPYC, same volume and area to 1e-10 relative)
+        assert fresh.is_watertight, name
+        assert np.isclose(fresh.volume, stored.volume, rtol=1e-6, atol=0), name
+        assert np.isclose(fresh.area, stored.area, rtol=1e-6, atol=0), name
+        np.testing.assert_allclose(fresh.bounds, stored.bounds, rtol=0, atol=1e-6, err_msg=name)
+        for a, b in ((fresh, stored), (stored, fresh)):  # every vertex on the other surface
+            _, distance, _ = trimesh.proximity.closest_point(b, a.vertices)
+            assert distance.max() < 1e-6, name
     fresh, stored = module.grasp_set("box", object_mesh("box")), load_poses(object_grasps("box"))
     assert np.allclose(fresh.positions, stored.positions, rtol=0, atol=1e-12)
     assert np.allclose(fresh.quaternions, stored.quaternions, rtol=0, atol=1e-12)
