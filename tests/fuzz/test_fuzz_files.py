@@ -155,7 +155,9 @@ class _Boom:
 def test_degenerate_contents(fmt, content, tmp_path):
     path = tmp_path / f"tiny.{fmt}"
     path.write_bytes(content)
-    classify(lambda: _load_and_use(path), [path.name], what=f"{fmt} {content[:8]!r}")
+    # empty, BOM-only, NUL, a truncated zip and latin-1 text: no poses in any format
+    assert classify(lambda: _load_and_use(path), [path.name],
+                    what=f"{fmt} {content[:8]!r}") == "error"
 
 
 def test_zip_bomb_like_npz_is_bounded(tmp_path):
@@ -166,7 +168,7 @@ def test_zip_bomb_like_npz_is_bounded(tmp_path):
                  b"(1000000000000, 3), }"
         header = header.ljust(128 - 1) + b"\n"
         zf.writestr("positions.npy", header + b"\x00" * 1000)
-    classify(lambda: _load_and_use(path), [path.name], what="npz huge shape")
+    assert classify(lambda: _load_and_use(path), [path.name], what="npz huge shape") == "error"
 
 
 # ---------------------------------------------------------------- model files
@@ -203,7 +205,8 @@ def test_model_json_mutations(seed, base_model, tmp_path):
 def test_model_json_pathological_documents(text, tmp_path):
     path = tmp_path / "odd.json"
     path.write_text(text, encoding="utf-8")
-    classify(lambda: qgmm.load(path), [path.name], what=f"model {text[:20]!r}")
+    # none of them is a model document
+    assert classify(lambda: qgmm.load(path), [path.name], what=f"model {text[:20]!r}") == "error"
 
 
 @pytest.mark.parametrize("raw", [b"\xff\xfe\x00{", b"{\"format\": \"\xe9\"}", b"\x80" * 10])
