@@ -239,11 +239,11 @@ def _tree(terms: list[str]) -> str:
 
 def source(variables: tuple, diag: bool) -> str:
     """Module source for ``variables`` = ((is_quaternion, a, t, d), ...) and the covariance type."""
+    from ._em_numba import GROUPS
+
     A = sum(d for _, _, _, d in variables)
     D = sum(3 if q else d for q, _, _, d in variables)
     ind = " " * 20
-    from ._em_numba import GROUPS
-
     folded = lambda term: _tree([term(j) for j in range(GROUPS)])  # noqa: E731
     stats = [f"{ind}acc[k, 0, b] += " + folded(lambda j: f"rw{j}")]
     f = 1
