@@ -134,7 +134,8 @@ def run_query(model: QGMM, mode: str, position: Array, wxyz: Array, time: float,
 
     ``reference`` is the sorted log density of the data under the same inputs'
     marginal (:func:`reference_log_density`); the result's ``percentile`` is the share
-    of data points (in %) whose density is below the query's. ``time_origin``: absolute
+    of data points (in %) whose density is below the query's (ties counted half,
+    :func:`density_percentile`). ``time_origin``: absolute
     seconds of t = 0 (``origin_is_first``: t = 0 is the first sample), for the readout.
     """
     names = tuple(model.space.names)
@@ -169,12 +170,24 @@ def run_query(model: QGMM, mode: str, position: Array, wxyz: Array, time: float,
     draw_wxyz = mean.get("orientation", inputs.get("orientation"))
     pct = None
     if reference is not None and len(reference):
-        pct = float(100.0 * np.searchsorted(reference, logd) / len(reference))
+        pct = density_percentile(reference, logd)
     modes = conditional_modes(model, inputs, outs) if "orientation" in outs else None
     return QueryResult(mode, inputs, outs, mean, cov, resp, logd, pct,
                        np.asarray(draw_pos, float), None if draw_wxyz is None
                        else np.asarray(draw_wxyz, float), cov_p, cov_r, modes, time_origin,
                        bool(origin_is_first))
+
+
+def density_percentile(reference: Array, log_density: float) -> float:
+    """Share (%) of the data's points whose log density (``reference``, sorted) is below
+    ``log_density``, ties counted half (mid-rank); values equal up to round-off (1e-9
+    relative) are ties. Data whose points all have one density (a robot link that does not
+    move gives one pose many times) puts a query at that pose at the 50th percentile, not
+    below every point."""
+    tol = 1e-9 * max(1.0, abs(float(log_density)))
+    below = np.searchsorted(reference, log_density - tol, side="left")
+    up_to = np.searchsorted(reference, log_density + tol, side="right")
+    return float(100.0 * (below + up_to) / (2 * len(reference)))
 
 
 def readout(result: QueryResult, region: str = "the data", top: int = 3) -> str:

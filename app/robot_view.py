@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from trimesh.visual import ColorVisuals, TextureVisuals
+from trimesh.visual.material import PBRMaterial, SimpleMaterial
 
 from .drawing import CYLINDER_F as _CYL_F
 from .drawing import CYLINDER_V as _CYL_V
@@ -19,6 +21,37 @@ from .uploads import missing_meshes
 _BALL = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
 _BALL_V, _BALL_F = np.asarray(_BALL.vertices, np.float32), np.asarray(_BALL.faces, np.uint32)
 SKELETON_RGB = (70, 75, 90)
+#: Roughness of the robot's matte surfaces (glTF, 0 mirror-like to 1 fully diffuse).
+ROUGHNESS = 0.8
+
+
+def matte(mesh: trimesh.Trimesh) -> None:
+    """Give ``mesh`` (in place; only its appearance) a non-metallic PBR material in its own
+    colours.
+
+    viser sends a robot's meshes as glTF. A mesh with colours but no material (URDF
+    primitives, STL) arrives without a material, and glTF's default material is fully
+    metallic; a simple material (OBJ, DAE) converts to one without a metallic factor, which
+    also means metallic. A metal shows only the environment map's reflection, and the scene
+    has none (:func:`app.scene.light_without_shadows`), so such a robot would look black.
+    """
+    visual = mesh.visual
+    if isinstance(visual, ColorVisuals):
+        colors = np.asarray(visual.face_colors)
+        if len(colors) == 0 or np.all(colors == colors[0]):
+            base = colors[0] if len(colors) else np.array([200, 200, 200, 255], np.uint8)
+            mesh.visual = TextureVisuals(material=PBRMaterial(
+                baseColorFactor=base, metallicFactor=0.0, roughnessFactor=ROUGHNESS))
+            return
+        if visual.kind == "face":  # one colour per face: vertices of their own, exact colours
+            mesh.unmerge_vertices()
+            visual = mesh.visual
+        visual = mesh.visual = visual.to_texture()
+    material = getattr(visual, "material", None)
+    if isinstance(material, SimpleMaterial):
+        material = visual.material = material.to_pbr()
+    if isinstance(material, PBRMaterial):
+        material.metallicFactor = 0.0
 
 
 def skeleton(robot: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,6 +90,9 @@ class RobotView:
             self.missing = missing_meshes(robot)
             if not self.missing:
                 try:
+                    for mesh in robot.urdf.scene.geometry.values():
+                        if isinstance(mesh, trimesh.Trimesh):
+                            matte(mesh)
                     self.urdf = ViserUrdf(self.server, robot.urdf, root_node_name="/robot")
                 except (ValueError, OSError, AttributeError, IndexError):  # unreadable mesh
                     self.urdf = None

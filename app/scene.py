@@ -23,6 +23,10 @@ from .drawing import ComponentGlyphs, Extent
 from .query import QueryResult
 from .robot_view import RobotView
 
+#: The fill light that replaces viser's environment map (sky colour, ground colour, intensity):
+#: with the default key lights it keeps every side of a matte surface readable.
+FILL_LIGHT = ((255, 255, 255), (140, 140, 150), 1.0)
+
 _SPHERE = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
 _SPHERE_V = np.asarray(_SPHERE.vertices, dtype=np.float32)
 _SPHERE_F = np.asarray(_SPHERE.faces, dtype=np.uint32)
@@ -46,6 +50,18 @@ class ViewSettings:
     highlight: int | None = None
 
 
+def light_without_shadows(scene: Any) -> None:
+    """viser's two key lights without shadows, no environment map, and a hemisphere fill
+    light instead of it. In a browser without a GPU (software WebGL) the three cascaded
+    shadow maps and the environment map's per-pixel lookups made each frame of the default
+    scene about 3x slower, and every panel change waits for the canvas's next frame."""
+    scene.configure_default_lights(enabled=True, cast_shadow=False)
+    scene.configure_environment_map(None)
+    sky, ground, intensity = FILL_LIGHT
+    scene.add_light_hemisphere("/lights/fill", sky_color=sky, ground_color=ground,
+                               intensity=intensity)
+
+
 class SceneView:
     """Draws the app's state into ``server.scene``; thread-safe (one lock for all updates)."""
 
@@ -59,8 +75,9 @@ class SceneView:
         self._points_key: Any = None
         self.robot = RobotView(server)
         self.scene.set_up_direction("+z")
+        light_without_shadows(self.scene)
         self.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1,
-                            plane="xy", section_size=0.5)
+                            plane="xy", section_size=0.5, shadow_opacity=0.0)
 
     # -------------------------------------------------------------- framing
     def set_extent(self, extent: Extent) -> None:
@@ -69,7 +86,7 @@ class SceneView:
             size = 2.0 * extent.size
             cell = float(10 ** np.floor(np.log10(max(extent.size / 4, 1e-3))))
             self.scene.add_grid("/grid", width=size, height=size, cell_size=cell,
-                                section_size=5 * cell, plane="xy",
+                                section_size=5 * cell, plane="xy", shadow_opacity=0.0,
                                 position=(float(extent.center[0]), float(extent.center[1]), 0.0))
         position, look_at = extent.camera()
         cam = self.server.initial_camera

@@ -287,6 +287,15 @@ def sample_robot(source: RobotSource, seed: int = 0,
     return data
 
 
+def fixed_link_note(source: RobotSource | None) -> str | None:
+    """What to say when ``source``'s link never moves (no joint between it and the root link
+    has a range of motion): its reachable space is a single pose. None otherwise."""
+    if source is None or source.robot.moves(source.link):
+        return None
+    return (f"**{source.link} does not move** (no joint between it and the root link has a "
+            "range of motion): its reachable space is a single pose")
+
+
 def export_csv(data: Dataset) -> bytes:
     """The dataset as CSV bytes through ``qgmm.data.save_poses`` (so ``load_poses`` reads it)."""
     from qgmm.data import save_poses

@@ -184,7 +184,8 @@ class DataTab(Tab):
                         + _origin_text(data.time_origin))
         if len(data) > st.settings.max_fit_samples:
             info.append(f"fitted on a random {st.settings.max_fit_samples} of them")
-        self.info.content = " · ".join(info)
+        note = sources.fixed_link_note(data.robot)
+        self.info.content = " · ".join(info) + ("" if note is None else f"  \n{note}")
         self._show_bag(data.bag)
         self._show_robot(data.robot)
 

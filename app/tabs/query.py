@@ -26,7 +26,7 @@ from ..query import (
     run_query,
 )
 from ..readouts import orientation_text, position_text
-from ..sources import Dataset, RobotSource
+from ..sources import Dataset, RobotSource, fixed_link_note
 from ..state import FitRecord, display_subset
 from .base import Tab
 
@@ -235,6 +235,9 @@ class QueryTab(Tab):
             actual = self._fk_pose if self.driving() else None
             if actual is not None and "orientation" in result.mean:
                 text += "\n" + fk_comparison(actual[1], result.mean["orientation"])
+            note = fixed_link_note(None if data is None else data.robot)
+            if note is not None:
+                text += "\n- " + note
             self.readout.content = text
             return result
 

@@ -204,3 +204,24 @@ def test_k_range_shows_the_values_it_will_fit(running):
     assert model_tab.k_range_text.content.startswith("K = 3, 4, 5, 6 (4 fits")
     model_tab.k_range.value = (1, 12)
     assert model_tab.k_range_text.content.startswith("K = 1, 2, 3, ..., 12 (12 fits")
+
+
+@pytest.mark.filterwarnings("ignore:.*does not move")
+def test_a_link_that_never_moves_is_said_and_a_query_at_its_pose_is_inside(running):
+    """tinybot's base is fixed to the root: the Data tab and the query readout say it does
+    not move, and the query at its pose (the sliders drive it) is not called outside."""
+    app = running
+    app.robot_samples = 300
+    app.upload_data("tinybot.urdf", urdf_bytes())
+    assert app.worker.idle(30) and app.robot is not None
+    data_tab, query = app.tab(DataTab), app.tab(QueryTab)
+    data_tab.link.value = "base"
+    assert app.worker.idle(60) and app.robot.link == "base" and app.state.model is not None
+    assert np.ptp(app.state.data.positions, axis=0).max() == 0.0
+    assert "**base does not move**" in data_tab.info.content
+    query.drive.value = True
+    query.set_joints(np.array([0.7, -0.4]))
+    text = query.readout.content
+    assert "base does not move" in text and "single pose" in text
+    assert app.state.query_result is not None and not app.state.query_result.outside
+    assert "outside" not in text and "inside the reachable space" in text

@@ -107,3 +107,42 @@ def test_density_wording_is_about_the_model_at_the_data(fitted):
     assert line.startswith("- Model density of the inputs: log p =")
     assert f"higher than at {inside.percentile:.0f}% of the data's points" in line
     assert "inside the data as modelled" in line
+
+
+def test_density_percentile_counts_ties_half():
+    ref = np.array([1.0, 2.0, 2.0, 3.0])
+    assert query.density_percentile(ref, 2.0) == 50.0
+    assert query.density_percentile(ref, 2.0 * (1 - 1e-13)) == 50.0  # round-off is a tie
+    assert query.density_percentile(ref, 2.5) == 75.0
+    assert query.density_percentile(ref, 0.0) == 0.0 and query.density_percentile(ref, 5.0) == 100.0
+
+
+def test_a_query_at_the_pose_of_a_link_that_never_moves_is_inside_its_reachable_space():
+    """panda_link0 is fixed to the root: its samples are one pose, so every data point has
+    the same density; a query at exactly that pose (forward kinematics at any joints) is
+    inside, the readout says the link does not move, and a query elsewhere is outside."""
+    from app.sources import RobotSource, fixed_link_note, load_robot, sample_robot
+    from qgmm.assets import default_robot
+
+    path = default_robot()
+    robot = load_robot(path)
+    source = RobotSource(robot, path, "panda_link0", 500)
+    with pytest.warns(UserWarning, match="panda_link0 does not move"):
+        data = sample_robot(source)
+    assert np.ptp(data.positions, axis=0).max() == 0.0
+    names = ("position", "orientation")
+    model = QGMM(Space(position=3, orientation="quaternion"), 2, random_state=0).fit(
+        data.array(names))
+    ref = query.reference_log_density(model, ("position",), data.array(("position",)))
+    p, wxyz = robot.fk(robot.random_configurations(1, rng=1)[0], "panda_link0")
+    res = query.run_query(model, query.POS_TO_ORI, np.asarray(p).reshape(3),
+                          np.asarray(wxyz).reshape(4), 0.0, ref)
+    assert not res.outside and res.percentile == 50.0
+    text = query.readout(res, "the reachable space")
+    assert "outside" not in text and "inside the reachable space" in text
+    far = query.run_query(model, query.POS_TO_ORI, np.asarray(p).reshape(3) + 0.05,
+                          np.asarray(wxyz).reshape(4), 0.0, ref)
+    assert far.outside and far.percentile == 0.0
+    note = fixed_link_note(source)
+    assert note is not None and "panda_link0 does not move" in note and "single pose" in note
+    assert fixed_link_note(RobotSource(robot, path, robot.default_link, 500)) is None
