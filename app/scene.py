@@ -53,8 +53,8 @@ class ViewSettings:
 def light_without_shadows(scene: Any) -> None:
     """viser's two key lights without shadows, no environment map, and a hemisphere fill
     light instead of it. In a browser without a GPU (software WebGL) the three cascaded
-    shadow maps and the environment map's per-pixel lookups made each frame of the default
-    scene about 3x slower, and every panel change waits for the canvas's next frame."""
+    shadow maps and the environment map's per-pixel lookups take about two thirds of each
+    frame of the default scene, and every panel change waits for the canvas's next frame."""
     scene.configure_default_lights(enabled=True, cast_shadow=False)
     scene.configure_environment_map(None)
     sky, ground, intensity = FILL_LIGHT
