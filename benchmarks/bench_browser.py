@@ -230,7 +230,10 @@ def browser_section(repeats: int, quick: bool) -> str:
             + f"\nMedians of {n_tab} tab switches, {n_typed} typed numbers and {repeats} exports "
               f"per view (the first tab switch: one); the canvas frame is the median over two "
               f"4 s traces. QGMM_BACKEND={os.environ.get('QGMM_BACKEND', 'unset (auto)')}; "
-              f"1-minute load during the measurements {min(loads):.1f}-{max(loads):.1f}.\n")
+              f"1-minute load during the measurements {min(loads):.1f}-{max(loads):.1f}. "
+              f"Chromium paints a panel change together with the 3-D canvas's next frame (it "
+              f"waits for the canvas's pixels), so the tab switch and the typed number follow "
+              f"the canvas frame time.\n")
 
 
 # ------------------------------------------------------------------ startup
@@ -408,6 +411,14 @@ def main() -> None:
     text = environment_report("The app in a browser: responsiveness, start-up, Grasp tab")
     print(text, flush=True)
     parts = []
+    from tests.e2e.conftest import _why_no_browser
+
+    missing = _why_no_browser()
+    if missing is not None and sections != ["grasp"]:
+        parts.append(f"The browser and start-up sections need Chromium and Playwright: "
+                     f"{missing}; skipped.\n")
+        print(parts[-1], flush=True)
+        sections = [s for s in sections if s == "grasp"]
     if "browser" in sections:
         repeats = 1 if args.quick else max(int(args.repeats or 3), 1)
         parts.append(browser_section(repeats, args.quick))
