@@ -10,9 +10,16 @@ space".
 
 The reach model is normally a :class:`qgmm.reach_model.ReachModel`: its
 calibrated ``P(reachable)`` (fitted against IK labels) is averaged over grasp
-draws, and draws are ranked by ``P(reachable) * p_grasp``. Given a robot, the
-top-ranked draws are solved by IK and the best grasp is the best-ranked one IK
-reaches, with its joint vector; if none is, the result says so.
+draws. The best-grasp candidates (the draws, or the object's own grasps when
+``candidates`` is given) are ranked by ``P(reachable)``, the grasp density breaking
+ties (ranking by the product ``P(reachable) * p_grasp`` lets the grasp density,
+which spans many nats over one object's grasps, outvote the probability: measured
+on the reachability experiment's grasp protocol, the product's top 16 missed every
+IK-reachable draw at 3-5 % of the poses, ranking by ``P`` at none). Given a robot,
+the candidates are solved by IK in rank order, in growing batches, until one is
+reached or the budget (``verify`` candidates, ``verify_seconds``) is spent; the best
+grasp is the first one IK reaches, with its joint vector and IK's position and
+angle errors; if none is, the result says so.
 
 A plain mixture (e.g. a QGMM fitted to ``Robot.sample_reachable``) is still
 accepted, with the density-threshold rule: **reachable** means that the reach
@@ -54,9 +61,10 @@ use in a live drag loop. Pass a fixed ``random_state`` there: the same draws
 from __future__ import annotations
 
 import hashlib
+import time
 import weakref
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -107,6 +115,13 @@ class ReachableGrasps:
     best_joints : (n_joints,) the IK solution of the best grasp, or ``None``.
     best_probability : calibrated ``P(reachable)`` of the best grasp (``nan`` for a
         mixture reach model).
+    best_position_error_mm, best_angle_error_deg : IK's errors at the best grasp (with a
+        robot: the verified grasp's, or the top-ranked candidate's best attempt when IK
+        reached none; ``nan`` without a robot).
+    tolerance : ``(metres, degrees)`` the IK check used (``None`` without a robot).
+    n_verified : candidates IK tried (0 without a robot).
+    from_candidates : the best grasp is one of the ``candidates`` given (not a draw);
+        ``best_index`` is its row (``-1`` for a draw).
     """
 
     fraction: float
@@ -125,6 +140,39 @@ class ReachableGrasps:
     best_verified: bool = False
     best_joints: Array | None = None
     best_probability: float = float("nan")
+    best_position_error_mm: float = float("nan")
+    best_angle_error_deg: float = float("nan")
+    tolerance: tuple[float, float] | None = None
+    n_verified: int = 0
+    from_candidates: bool = False
+    best_index: int = -1
+
+    def summary(self) -> str:
+        """A few lines of plain text: the reachable share, the best grasp and what IK
+        measured at it against which tolerance."""
+        pose = (" ".join(f"{v:.4f}" for v in self.best_position) + " m, q = "
+                + " ".join(f"{v:.4f}" for v in self.best_quaternion))
+        what = f"grasp {self.best_index} of the candidates" if self.from_candidates else \
+            f"a draw of component {self.best_component}"
+        lines = [f"reachable fraction {self.fraction:.3f} +- {self.fraction_error:.3f} "
+                 f"({self.n_samples} draws per component)"]
+        prob = f", P(reachable) {self.best_probability:.2f}" \
+            if np.isfinite(self.best_probability) else ""
+        if self.tolerance is None:
+            state = "predicted reachable" if self.best_reachable else "predicted unreachable"
+            lines.append(f"best grasp ({what}{prob}; {state}, not checked by IK): {pose}")
+            return "\n".join(lines)
+        tol = f"{self.tolerance[0] * 1000:g} mm / {self.tolerance[1]:g} deg"
+        errors = (f"position error {self.best_position_error_mm:.2f} mm, angle error "
+                  f"{self.best_angle_error_deg:.2f} deg (tolerance {tol})")
+        if self.best_verified:
+            lines.append(f"best grasp ({what}{prob}; reached by IK): {pose}")
+            lines.append(f"IK: {errors}")
+        else:
+            lines.append(f"no grasp reachable: IK reached none of the {self.n_verified} "
+                         f"best-ranked candidates; the top-ranked one (NOT reachable): {pose}")
+            lines.append(f"IK's best attempt at it: {errors}")
+        return "\n".join(lines)
 
 
 def _fingerprint(model) -> bytes:
@@ -227,9 +275,10 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
                      random_state: int | np.random.Generator | None = None,
                      threshold: float | None = None, reach_data: ArrayLike | None = None,
                      refine_steps: int = 5, overlap: bool = False, robot=None,
-                     verify: int = 16, tolerance: tuple[float, float] | None = None,
+                     verify: int = 64, tolerance: tuple[float, float] | None = None,
                      ik_starts: int = 4, link: str | None = None,
-                     tcp=None) -> ReachableGrasps:
+                     tcp=None, candidates: ArrayLike | None = None,
+                     verify_seconds: float = 2.0) -> ReachableGrasps:
     """How much of an object's grasp model at a world pose lies in a robot's reachable space.
 
     Parameters
@@ -252,25 +301,31 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
     reach_data : the reach model's training poses, for the rule's data
         variant (mixture reach models; ignored when ``threshold`` is given).
     refine_steps : mean-shift steps of the best grasp on the product density
-        (0: no refinement; only for a QGMM reach model).
+        (0: no refinement; only for a QGMM reach model and without ``candidates``).
     overlap : also compute ``log ∫ p_grasp p_reach`` (QGMM reach models).
-    robot : a :class:`qgmm.robot.Robot`: the ``verify`` best-ranked draws are solved by
-        ``Robot.ik`` and the best grasp is the best-ranked one IK reaches (with its joint
-        vector), or none (``best_reachable`` False). Without a robot the best grasp is
-        the model's prediction, not verified.
-    verify : draws solved by IK at most (highest rank first).
+    robot : a :class:`qgmm.robot.Robot`: the best-ranked candidates are solved by
+        ``Robot.ik`` in rank order and the best grasp is the first one IK reaches (with
+        its joint vector and IK's errors), or none (``best_reachable`` False). Without a
+        robot the best grasp is the model's prediction, not verified.
+    verify : candidates solved by IK at most (highest rank first; in batches of 8, 16,
+        32, ... until one is reached).
+    verify_seconds : no further batch is started after this many seconds of IK.
     tolerance : ``(metres, degrees)`` of the IK check (default: the reach model's own,
         else 2 mm / 2 deg).
-    ik_starts : IK starts per verified draw.
+    ik_starts : IK starts per verified candidate.
     link, tcp : the link or the tool frame (:class:`qgmm.kinematics.ToolFrame`) IK places
         (default: the reach model's own, else the robot's default link).
+    candidates : ``(G, 7)`` grasp poses ``[x, y, z, qw, qx, qy, qz]`` in the object's
+        frame (e.g. the grasps the grasp model was fitted to): the best grasp is then one
+        of these (ranked and verified the same way; ``best_index`` its row) rather than a
+        draw of the grasp model. The fraction is still the Monte Carlo estimate.
 
     Returns
     -------
     :class:`ReachableGrasps`. With a :class:`ReachModel`, ``per_component[k]`` is the
-    mean calibrated probability of the draws of component ``k`` and draws are ranked by
-    ``P(reachable) * p_grasp``; with a mixture, ``per_component[k]`` is the share of draws
-    above the threshold and reachable draws are ranked by ``p_grasp``.
+    mean calibrated probability of the draws of component ``k`` and candidates are ranked
+    by ``P(reachable)``, then grasp density; with a mixture, ``per_component[k]`` is the
+    share of draws above the threshold and reachable candidates are ranked by ``p_grasp``.
     """
     from .reach_model import ReachModel, require_robot
 
@@ -288,7 +343,9 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
     n_samples = check_int(n_samples, "n_samples", 1, 10**7)
     refine_steps = check_int(refine_steps, "refine_steps", 0, 1000)
     verify = check_int(verify, "verify", 1, 10_000)
+    verify_seconds = check_number(verify_seconds, "verify_seconds", 0.0, 3600.0)
     ik_starts = check_int(ik_starts, "ik_starts", 1, 64)
+    given = None if candidates is None else _check_candidates(candidates)
     rng = rng_from(random_state)
     moved = grasp_model.transform(r, p)
     K = moved.n_components
@@ -305,21 +362,25 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
         per = prob.reshape(K, m).mean(axis=1)
         se = prob.reshape(K, m).std(axis=1) / np.sqrt(m)
         tau = float("nan")
-        with np.errstate(divide="ignore"):
-            rank = np.log(prob) + grasp_ll
-        predicted = prob > 0.5
     else:
         tau = _threshold(reach_model, level, threshold, reach_data)
         reach_ll = np.asarray(reach_model.score_samples(flat))
-        predicted = reach_ll > tau
-        per = predicted.reshape(K, m).mean(axis=1)
+        per = (reach_ll > tau).reshape(K, m).mean(axis=1)
         se = np.sqrt(per * (1.0 - per) / m)
-        rank = np.where(predicted, grasp_ll, -np.inf)
-        if not predicted.any():
-            rank = reach_ll  # nothing predicted reachable: nearest to reachable first
     fraction = float(w @ per)
     fraction_error = float(np.sqrt(np.sum((w * se) ** 2)))
-    order = np.argsort(-rank, kind="stable")
+    if given is not None:      # the object's own grasps, moved to its pose
+        world = np.column_stack([given[:, :3] @ quat.to_matrix(r).T + p,
+                                 quat.canonical(quat.multiply(r, given[:, 3:]))])
+        flat = np.empty((len(world), space.ambient_dim))
+        flat[:, pos], flat[:, rot] = world[:, :3], world[:, 3:]
+        poses, grasp_ll = world, moved.score_samples(flat)
+        if calibrated:
+            prob = reach_model.probability_ambient(poses)
+        else:
+            reach_ll = np.asarray(reach_model.score_samples(flat))
+    order, predicted = (_rank(prob, None, tau, grasp_ll) if calibrated
+                        else _rank(None, reach_ll, tau, grasp_ll))
     idx = int(order[0])
     best = flat[idx].copy()
     best_reachable = bool(predicted[idx])
@@ -330,34 +391,68 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
 
         if overlap:
             overlap_value = float(product(moved, reach_model)[1])
-        if best_reachable and refine_steps:
+        if best_reachable and refine_steps and given is None:
             local = product(_dominant(moved, best), _dominant(reach_model, best),
                             steps=_PRODUCT_STEPS)[0]
             best, refined = _refine(local, reach_model, best, tau, refine_steps)
     joints = None
     verified = False
+    check = _Check(None, None, float("nan"), float("nan"), 0, None)
     if robot is not None:
         top = poses[order[:verify]]
         best7 = np.concatenate([best[pos], best[rot]])
-        candidates = np.concatenate([best7[None, :], top[1:]]) if refined else top
+        tried = np.concatenate([best7[None, :], top[1:]]) if refined else top
         origin = np.concatenate([[idx], order[1:verify]]) if refined else order[:verify]
-        hit, joints = _verify(robot, reach_model, candidates, tolerance, ik_starts, rng,
-                              link, tcp)
-        verified = hit is not None
+        check = _verify(robot, reach_model, tried, tolerance, ik_starts, rng, link, tcp,
+                        verify_seconds)
+        verified = check.hit is not None
         best_reachable = verified
         if verified:
-            assert hit is not None
-            refined = refined and hit == 0
-            idx = int(origin[hit])
+            assert check.hit is not None
+            joints = check.joints
+            refined = refined and check.hit == 0
+            idx = int(origin[check.hit])
             best = best if refined else flat[idx].copy()
     best_prob = float(reach_model.probability_ambient(
         np.concatenate([best[pos], best[rot]])[None, :])[0]) if calibrated else float("nan")
+    best_component = int(idx // m) if given is None else \
+        int(np.argmax(_point_log_joint(moved, best)))
     return ReachableGrasps(
         fraction=fraction, per_component=per, standard_error=se, fraction_error=fraction_error,
         best_position=best[pos].copy(), best_quaternion=quat.canonical(best[rot]),
-        best_reachable=best_reachable, best_component=int(idx // m), best_refined=refined,
+        best_reachable=best_reachable, best_component=best_component, best_refined=refined,
         threshold=tau, overlap=overlap_value, grasp_model=moved, n_samples=m,
-        best_verified=verified, best_joints=joints, best_probability=best_prob)
+        best_verified=verified, best_joints=joints, best_probability=best_prob,
+        best_position_error_mm=check.error_mm, best_angle_error_deg=check.error_deg,
+        tolerance=check.tolerance, n_verified=check.tried, from_candidates=given is not None,
+        best_index=idx if given is not None else -1)
+
+
+def _rank(prob: Array | None, reach_ll: Array | None, tau: float, grasp_ll: Array
+          ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Rank order of the candidates and which are predicted reachable. Calibrated
+    (``prob``): by ``P(reachable)``, then grasp density. Threshold rule (``reach_ll``): the
+    predicted reachable by grasp density; if none is, nearest to reachable first."""
+    if prob is not None:
+        return np.lexsort((-grasp_ll, -prob)), prob > 0.5
+    assert reach_ll is not None
+    predicted = reach_ll > tau
+    rank = np.where(predicted, grasp_ll, -np.inf) if predicted.any() else reach_ll
+    return np.argsort(-rank, kind="stable"), predicted
+
+
+def _check_candidates(candidates: ArrayLike) -> Array:
+    """``(G, 7)`` finite grasp poses, quaternions normalised (ValueError otherwise)."""
+    C = float_array(candidates, "candidates", "a (G, 7) array of grasp poses "
+                    "[x, y, z, qw, qx, qy, qz]", finite=True)
+    if C.ndim != 2 or C.shape[1] != 7 or C.shape[0] == 0 or C.shape[0] > 10**6:
+        raise ValueError(f"candidates must be a (G, 7) array of grasp poses [x, y, z, qw, qx, "
+                         f"qy, qz] in the object's frame, 1 <= G <= 10^6, got shape {C.shape}")
+    if np.max(np.abs(C[:, :3])) > MAX_ABS_VALUE:
+        raise ValueError(f"candidates' positions must lie within ±{MAX_ABS_VALUE:g} m")
+    if np.any(np.max(np.abs(C[:, 3:]), axis=1) < 1e-12):
+        raise ValueError("candidates' quaternions (columns 3-6) must not be zero")
+    return np.column_stack([C[:, :3], quat.canonical(quat.normalize(C[:, 3:]))])
 
 
 def _threshold(reach_model, level, threshold, reach_data) -> float:
@@ -369,27 +464,57 @@ def _threshold(reach_model, level, threshold, reach_data) -> float:
     return tau
 
 
+class _Check(NamedTuple):
+    """What :func:`_verify` found: the row IK reached first (or ``None``), its joint vector,
+    IK's errors there (or at the first row's best attempt), rows tried, the tolerance."""
+
+    hit: int | None
+    joints: Array | None
+    error_mm: float
+    error_deg: float
+    tried: int
+    tolerance: tuple[float, float] | None
+
+
+#: The first batch of candidates solved together by the verification (then 2x, 4x, ...).
+_FIRST_BATCH = 8
+
+
 def _verify(robot, reach_model, candidates: Array, tolerance, ik_starts: int,
-            rng: np.random.Generator, link: str | None, tcp
-            ) -> tuple[int | None, Array | None]:
-    """IK on ``candidates (M, 7)`` in rank order: the index of the first one reached (and its
-    joint vector), or ``(None, None)``."""
+            rng: np.random.Generator, link: str | None, tcp, seconds: float) -> _Check:
+    """IK on ``candidates (M, 7)`` in rank order, in batches of 8, 16, 32, ... until one is
+    reached, all are tried or ``seconds`` have passed after a batch."""
     meta = getattr(reach_model, "meta", {})
     if tolerance is None:
         tolerance = tuple(meta.get("tolerance", (0.002, 2.0)))
     from .reach_model import _check_tolerance
 
-    pos_tol, ang_tol = _check_tolerance(tolerance)
+    tol = _check_tolerance(tolerance)
     frame = reach_model.ik_frame() if hasattr(reach_model, "ik_frame") else {}
     if link is not None or tcp is not None:
         frame = {"link": link, "tcp": tcp}
     kw = {k: v for k, v in frame.items() if v is not None}
-    res = robot.ik(candidates[:, :3], candidates[:, 3:], n_starts=ik_starts, random_state=rng,
-                   position_tol=pos_tol, angle_tol=ang_tol, **kw)
-    ok = np.flatnonzero(np.asarray(res.success))
-    if ok.size == 0:
-        return None, None
-    return int(ok[0]), np.asarray(res.q)[ok[0]].copy()
+    t0 = time.perf_counter()
+    start, size = 0, _FIRST_BATCH
+    first = (float("nan"), float("nan"))
+    while start < len(candidates):
+        batch = candidates[start:start + size]
+        res = robot.ik(batch[:, :3], batch[:, 3:], n_starts=ik_starts, random_state=rng,
+                       position_tol=tol[0], angle_tol=tol[1], **kw)
+        err_m = np.atleast_1d(np.asarray(res.position_error, dtype=np.float64))
+        err_deg = np.atleast_1d(np.asarray(res.angle_error, dtype=np.float64))
+        if start == 0:
+            first = (1000.0 * float(err_m[0]), float(err_deg[0]))
+        ok = np.flatnonzero(np.asarray(res.success))
+        if ok.size:
+            i = int(ok[0])
+            return _Check(start + i, np.asarray(res.q)[i].copy(), 1000.0 * float(err_m[i]),
+                          float(err_deg[i]), start + len(batch), tol)
+        start += len(batch)
+        size *= 2
+        if time.perf_counter() - t0 > seconds:
+            break
+    return _Check(None, None, first[0], first[1], start, tol)
 
 
 def _is_qgmm(model) -> bool:

@@ -54,8 +54,9 @@ def add_parser(sub) -> None:
                    metavar=("METRES", "DEGREES"),
                    help="reachable within these IK errors (default: the reach model's own; "
                         "2 mm 2 deg with --fit or a plain model)")
-    r.add_argument("--verify", type=positive_int, default=16,
-                   help="best-ranked draws solved by IK (default 16)")
+    r.add_argument("--verify", type=positive_int, default=64,
+                   help="best-ranked draws solved by IK at most, in rank order until one is "
+                        "reached (default 64)")
     r.add_argument("--level", type=positive_float, default=0.01,
                    help="plain models: reach log-density above this quantile (default 0.01)")
     r.add_argument("--reach-data", default=None, metavar="FILE",
@@ -148,7 +149,7 @@ def _cmd_reach(args) -> int:
               f"error {err_deg:.2f} deg; joints ({', '.join(robot.joint_names)}) = "
               + " ".join(f"{v:.4f}" for v in res.best_joints))
     else:
-        print(f"no grasp is reachable: IK reached none of the {args.verify} best-ranked "
+        print(f"no grasp is reachable: IK reached none of the {res.n_verified} best-ranked "
               f"draws; the top-ranked one (NOT reachable): {pose_text}")
     return 0
 

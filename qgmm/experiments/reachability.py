@@ -253,15 +253,26 @@ def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict
         scores = {"ReachModel P": model.probability_ambient(flat),
                   "FK density": model.fk.score_samples(flat),
                   "nearest FK sample": near.score(flat), "max radius": rad.score(flat)}
-        pred, found, any_ok, times = np.empty(n), 0, 0, []
+        pred, times = np.empty(n), []
+        count = dict.fromkeys(("found", "extra", "found_set", "claimed_set", "tried"), 0)
         for i in range(n):
             t0 = time.perf_counter()
             res = reachable_grasps(model, gm, P[i], Q[i], n_samples=cfg["mc_samples"],
-                                   random_state=seed, robot=robot, verify=16)
+                                   random_state=seed, robot=robot)
             times.append(time.perf_counter() - t0)
+            own = reachable_grasps(model, gm, P[i], Q[i], n_samples=cfg["mc_samples"],
+                                   random_state=seed, robot=robot,
+                                   candidates=np.column_stack([grasps.positions[pick[i]],
+                                                               grasps.quaternions[pick[i]]]))
             pred[i] = res.fraction
-            any_ok += bool(y[i].any())
-            found += bool(y[i].any() and res.best_verified)
+            some = bool(y[i].any())
+            count["found"] += some and res.best_verified
+            count["extra"] += (not some) and res.best_verified
+            count["found_set"] += some and own.best_verified
+            count["claimed_set"] += (not some) and own.best_verified
+            count["tried"] += res.n_verified
+        any_ok = int(y.any(axis=1).sum())
+        found = count["found"]
         true = y.mean(axis=1)
         set_frac = scores["ReachModel P"].reshape(n, -1).mean(axis=1)
         for method, s in scores.items():
@@ -277,12 +288,19 @@ def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict
                    "within_auc": float(np.mean(within)) if within else np.nan,
                    "pooled_auc": roc_auc(s[y.ravel()], s[~y.ravel()]),
                    "best_found": found / any_ok if (calibrated and any_ok) else np.nan,
+                   "best_extra": count["extra"] if calibrated else np.nan,
+                   "best_found_set": count["found_set"] / any_ok if (calibrated and any_ok)
+                   else np.nan,
+                   "claimed_set": count["claimed_set"] if calibrated else np.nan,
+                   "ik_per_pose": count["tried"] / n if calibrated else np.nan,
                    "poses": n, "poses_any": any_ok, "reachable": float(y.mean()),
                    "ms_per_pose": 1000 * float(np.mean(times)) if calibrated else np.nan}
             out.append(row)
         report(f"  grasps of {obj}: {y.mean():.1%} reachable, fraction MAE "
                f"{out[-4]['frac_mae']:.3f}, within-pose AUC {out[-4]['within_auc']:.3f}, "
-               f"best grasp found at {found}/{any_ok} poses")
+               f"best grasp found at {found}/{any_ok} poses (of the sampled grasps: "
+               f"{count['found_set']}/{any_ok}; claimed at {count['claimed_set']} of "
+               f"{n - any_ok} poses without one)")
     return out
 
 
@@ -301,12 +319,15 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
     gt = Table("Grasp protocol (2 mm / 2 deg): objects at random poses (half tilted)",
                ["robot", "object", "score", "fraction MAE (default call)",
                 "fraction MAE (sampled grasps)", "ECE", "within-pose AUC", "pooled AUC",
-                "best grasp found (IK-verified)", "poses", "poses with a reachable grasp",
-                "reachable grasps", "ms per pose"])
+                "best grasp found (draws)", "draw verified, no sampled grasp reachable",
+                "best grasp found (sampled grasps)",
+                "claimed, no sampled grasp reachable (sampled grasps)", "IK solves per pose",
+                "poses", "poses with a reachable grasp", "reachable grasps", "ms per pose"])
     for r in grasp_rows:
         gt.add(r["robot"], r["object"], r["method"], r["frac_mae"], r["frac_mae_set"], r["ece"],
-               r["within_auc"], r["pooled_auc"], r["best_found"], r["poses"], r["poses_any"],
-               r["reachable"], r["ms_per_pose"])
+               r["within_auc"], r["pooled_auc"], r["best_found"], r["best_extra"],
+               r["best_found_set"], r["claimed_set"], r["ik_per_pose"], r["poses"],
+               r["poses_any"], r["reachable"], r["ms_per_pose"])
     gt.digits = 3
     result.tables = {"summary": table, "grasps": gt}
     result.summary = {"rows": rows, "grasps": grasp_rows, "config": cfg}
@@ -324,9 +345,17 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
         "(compare within a run).",
         "- The ground truth is IK success (4 starts); an IK miss on a reachable pose counts "
         "as unreachable.",
-        "- 'best grasp found': at poses where IK reaches at least one sampled grasp, the "
-        "share where `reachable_grasps(..., robot=...)` returns an IK-verified best grasp; "
-        "by construction it never returns an unverified one.",
+        "- 'best grasp found (draws)': at poses where IK reaches at least one of the 100 "
+        "sampled grasps, the share where the default `reachable_grasps(..., robot=...)` "
+        "returns an IK-verified best grasp (a draw of the grasp model; ranked by P(reachable), "
+        "then grasp density, verified in rank order until one is reached, at most 64); by "
+        "construction it never returns an unverified one. 'draw verified, no sampled grasp "
+        "reachable': poses where none of the sampled grasps is reached by the labelling IK, "
+        "but a draw of the grasp model (which models all of the object's grasps, not the "
+        "100) is. '(sampled grasps)': the same call with `candidates=` the 100 sampled "
+        "grasps, so the best grasp is one of them; 'claimed' counts the poses where the "
+        "verifying IK reaches one that the labelling IK (another seed) did not.",
+        "- 'IK solves per pose': candidates the default call's verification solved, mean.",
     ]
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
