@@ -275,7 +275,7 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
                      random_state: int | np.random.Generator | None = None,
                      threshold: float | None = None, reach_data: ArrayLike | None = None,
                      refine_steps: int = 5, overlap: bool = False, robot=None,
-                     verify: int = 64, tolerance: tuple[float, float] | None = None,
+                     verify: int = 128, tolerance: tuple[float, float] | None = None,
                      ik_starts: int = 4, link: str | None = None,
                      tcp=None, candidates: ArrayLike | None = None,
                      verify_seconds: float = 2.0) -> ReachableGrasps:

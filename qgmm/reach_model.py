@@ -55,7 +55,7 @@ from ._parameters import MAX_ABS_VALUE
 from ._validation import check_callback, check_int, check_number, float_array, rng_from
 from .space import Space
 
-__all__ = ["ReachModel", "Cancelled", "load_reach_model", "kinematics_hash"]
+__all__ = ["ReachModel", "Cancelled", "load_reach_model", "bundled_reach_model", "kinematics_hash"]
 
 Array = NDArray[np.float64]
 SPACE = Space(position=3, orientation="quaternion")
@@ -69,6 +69,9 @@ LOG_FLOOR = -40.0  # FK log-densities below this are all "far outside"
 SPLIT = (0.7, 0.15, 0.15)
 IK_STARTS = 4
 MAX_SAMPLES = 10**7
+#: The pre-fitted reach model of the bundled Panda (``assets/robots/panda/make_reach_model.py``).
+BUNDLED = "robots/panda/panda_reach.json"
+BUNDLED_LINK = "panda_hand_tcp"
 
 
 class Cancelled(Exception):
@@ -501,6 +504,33 @@ def load_reach_model(path: str | os.PathLike):
     if isinstance(doc, dict) and doc.get("format") == FORMAT:
         return ReachModel.from_dict(doc, source)
     return load(path)
+
+
+def bundled_reach_model(robot=None) -> ReachModel:
+    """The pre-fitted :class:`ReachModel` of the bundled Panda (its ``panda_hand_tcp`` link,
+    ``BUNDLED_LINK``, 2 mm / 2 deg; file ``assets/robots/panda/panda_reach.json``).
+
+    It is checked against ``robot`` (default: the bundled URDF, read without meshes): a
+    ValueError says so if that robot's kinematics hash (:func:`kinematics_hash`) differs
+    from the one the model was fitted to, e.g. after the URDF was edited; then refit it
+    with ``python assets/robots/panda/make_reach_model.py`` or :meth:`ReachModel.fit`.
+    """
+    from .assets import asset_path, default_robot
+
+    model = ReachModel.load(asset_path(BUNDLED))
+    if robot is None:
+        from .robot import Robot
+
+        robot = Robot.from_urdf(default_robot(), load_meshes=False)
+    require_robot(robot)
+    found, fitted = kinematics_hash(robot), model.meta.get("kinematics_sha256")
+    if found != fitted:
+        raise ValueError(f"the bundled reach model ({BUNDLED}) was fitted to robot "
+                         f"{model.meta.get('robot')!r} with kinematics hash {str(fitted)[:12]}..., "
+                         f"but {robot.name!r} has {found[:12]}... (its URDF's joints, origins, "
+                         f"axes or limits differ): refit it with python "
+                         f"assets/robots/panda/make_reach_model.py or ReachModel.fit")
+    return model
 
 
 def _check_tolerance(tolerance) -> tuple[float, float]:

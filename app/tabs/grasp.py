@@ -6,12 +6,15 @@ gizmo and typed pose inputs (one :class:`~app.pose_widget.PoseWidget`). Its gras
 QGMM of antipodal grasps of the chosen gripper, in the object frame, ``GRASP_K``
 components) is drawn at the object's pose as thin gripper glyphs coloured by each
 component's **calibrated** P(reachable): a :class:`qgmm.reach_model.ReachModel` of the
-robot's link (or of a tool frame typed as an offset from it), fitted against IK labels on
-the app's worker the first time the object is shown for a robot. Until it is ready (and
-for data that is not a robot's) the colours come from the density-threshold rule on the
-app's current model, and the readout says so.
+robot's link (or of a tool frame typed as an offset from it). For the bundled Panda's TCP
+link it is the pre-fitted bundled one (:func:`qgmm.reach_model.bundled_reach_model`, used
+only while the robot's kinematics hash matches it); for any other robot, link or tool frame
+it is fitted against IK labels on the app's worker the first time the object is shown.
+Until it is ready (and for data that is not a robot's) the colours come from the
+density-threshold rule on the app's current model, and the readout says so.
 
-The best grasp is the one :func:`qgmm.reachable_grasps` verified by IK; the robot is drawn
+The best grasp is the one of the object's grasps (its grasp set for the chosen gripper, passed
+as ``candidates``) that :func:`qgmm.reachable_grasps` verified by IK; the robot is drawn
 at its joint vector and the readout says what IK measured against which tolerance. "Place
 the robot" scores floor bases around the object with :func:`qgmm.place_base`, draws the
 heat map and moves the robot to the best verified base; from then on the object's pose is
@@ -57,7 +60,7 @@ from .base import Tab
 GRASP_K = 8
 LEVEL = 0.01
 N_SAMPLES = 1000            # Monte Carlo draws per update
-VERIFY = 8                  # best-ranked draws solved by IK per update
+VERIFY = 32                 # best-ranked grasps solved by IK per update, at most
 IK_STARTS = 4
 UPLOAD_GRASPS = 600         # grasps sampled for an uploaded mesh or another gripper
 THRESHOLD_ROWS = 5000       # data rows of the threshold rule
@@ -169,6 +172,8 @@ class GraspTab(Tab):
         self._reach_stopped = False          # Stop cancelled it: no restart on a redraw
         self.sets: dict[tuple[str, str], GraspSet] = {}
         self.reach: dict[Any, Any] = {}      # (robot id, link or tool frame) -> ReachModel
+        self.use_bundled = True              # the bundled Panda model where it fits
+        self._not_bundled: set[int] = set()  # robot ids the bundled model was refused for
         self.base = np.zeros(3)
         self.placement: Any = None
         self._placement_lines: list[str] = []
@@ -363,9 +368,31 @@ class GraspTab(Tab):
         return (id(src.robot), src.link if tcp is None else tcp)
 
     def reach_model(self) -> Any:
-        """The calibrated reach model for the robot and tool frame, if fitted."""
+        """The calibrated reach model for the robot and tool frame: fitted, or the bundled
+        one where it fits (see the module docstring); ``None`` if neither."""
         key = self._reach_key()
-        return None if key is None else self.reach.get(key)
+        if key is None:
+            return None
+        if key not in self.reach and self.use_bundled:
+            bundled = self._bundled_reach(key)
+            if bundled is not None:
+                self.reach[key] = bundled
+        return self.reach.get(key)
+
+    def _bundled_reach(self, key: Any) -> Any:
+        """The bundled reach model if ``key`` is its robot (same kinematics hash) and link
+        without a tool frame offset, else ``None`` (a refusal is remembered per robot)."""
+        from qgmm.reach_model import BUNDLED_LINK, bundled_reach_model
+
+        src = self.app.robot
+        robot_id, frame = key
+        if src is None or frame != BUNDLED_LINK or robot_id in self._not_bundled:
+            return None
+        try:
+            return bundled_reach_model(src.robot)
+        except (ValueError, OSError):   # other kinematics, or no bundled file
+            self._not_bundled.add(robot_id)
+            return None
 
     def ensure_reach_model(self, automatic: bool = False) -> None:
         """Fit the reach model on the worker if it is missing (now if the worker is free or
@@ -373,7 +400,8 @@ class GraspTab(Tab):
         missing): not after Stop cancelled it, until the object is shown again or the tool
         frame changes."""
         key = self._reach_key()
-        if key is None or key in self.reach or not self.show.value or self._calibrating:
+        if key is None or self.reach_model() is not None or not self.show.value \
+                or self._calibrating:
             return
         if automatic and self._reach_stopped:
             return
@@ -399,7 +427,7 @@ class GraspTab(Tab):
     def _calibrate(self, ctx: Any) -> None:
         src = self.app.robot
         key = self._reach_key()
-        if src is None or key in self.reach:
+        if src is None or self.reach_model() is not None:
             return
         tcp = self.tool_frame()
         self._calibrating = True
@@ -529,7 +557,7 @@ class GraspTab(Tab):
         if reach is not None and src is not None:
             res = reachable_grasps(reach, gs.model, p_base, q_base, n_samples=N_SAMPLES,
                                    random_state=0, robot=src.robot, verify=VERIFY,
-                                   ik_starts=IK_STARTS)
+                                   ik_starts=IK_STARTS, candidates=gs.poses)
             frame = reach.ik_frame()
             tolerance = tuple(float(v) for v in reach.meta.get("tolerance", (0.002, 2.0)))
         else:
@@ -567,7 +595,7 @@ class GraspTab(Tab):
                 app.scene.robot.pose(joints)
         else:
             self.draw.draw_best(None)
-        lines = grasp_lines(res, check, reach is not None, VERIFY,
+        lines = grasp_lines(res, check, reach is not None, max(res.n_verified, 1),
                             None if src is None else src.robot.name, (best_p, best_q))
         if reach is None and src is not None:
             self.ensure_reach_model(automatic=True)

@@ -54,9 +54,9 @@ def add_parser(sub) -> None:
                    metavar=("METRES", "DEGREES"),
                    help="reachable within these IK errors (default: the reach model's own; "
                         "2 mm 2 deg with --fit or a plain model)")
-    r.add_argument("--verify", type=positive_int, default=64,
+    r.add_argument("--verify", type=positive_int, default=128,
                    help="best-ranked draws solved by IK at most, in rank order until one is "
-                        "reached (default 64)")
+                        "reached (default 128)")
     r.add_argument("--level", type=positive_float, default=0.01,
                    help="plain models: reach log-density above this quantile (default 0.01)")
     r.add_argument("--reach-data", default=None, metavar="FILE",

@@ -348,7 +348,7 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
         "- 'best grasp found (draws)': at poses where IK reaches at least one of the 100 "
         "sampled grasps, the share where the default `reachable_grasps(..., robot=...)` "
         "returns an IK-verified best grasp (a draw of the grasp model; ranked by P(reachable), "
-        "then grasp density, verified in rank order until one is reached, at most 64); by "
+        "then grasp density, verified in rank order until one is reached, at most 128); by "
         "construction it never returns an unverified one. 'draw verified, no sampled grasp "
         "reachable': poses where none of the sampled grasps is reached by the labelling IK, "
         "but a draw of the grasp model (which models all of the object's grasps, not the "

@@ -175,6 +175,13 @@ def grasp_app():
     server.stop()
 
 
+def test_the_bundled_panda_gets_the_bundled_reach_model_without_calibrating(grasp_app):
+    from qgmm.reach_model import bundled_reach_model
+
+    _, grasp = grasp_app
+    assert grasp.reach_model().to_dict() == bundled_reach_model().to_dict()
+
+
 def test_showing_the_object_hides_the_layers_and_calibrates(grasp_app):
     app, grasp = grasp_app
     scene = app.server.scene
@@ -273,6 +280,7 @@ def test_stop_cancels_the_calibration_and_a_redraw_does_not_restart_it(grasp_app
     app, grasp = grasp_app
     saved = dict(grasp.reach)
     grasp.reach.clear()
+    grasp.use_bundled = False    # calibrate, as for a robot without a bundled model
     try:
         grasp.ensure_reach_model()
         end = time.monotonic() + 60
@@ -287,6 +295,7 @@ def test_stop_cancels_the_calibration_and_a_redraw_does_not_restart_it(grasp_app
         assert not grasp.last_calibrated and grasp.reach_model() is None
         assert "Not calibrated against IK (stopped)" in grasp.readout.content
     finally:
+        grasp.use_bundled = True
         grasp.reach.update(saved)
 
 

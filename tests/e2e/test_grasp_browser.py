@@ -41,6 +41,8 @@ def grasp_page(browser):
     wait_for(lambda: grasp.reach_model() is not None and grasp.last is not None
              and grasp.last_calibrated and app.worker.idle(0),
              timeout=400, what="the calibrated reach model and its first answer")
+    # the bundled reach model answers at once: wait for the readout to reach the page
+    page.get_by_text("tolerance 2 mm, 2°").first.wait_for(timeout=60_000)
     yield server, app, page
     page.context.close()
     app.close()
