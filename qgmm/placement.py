@@ -14,7 +14,7 @@ Score of a base: the largest ``P(reachable)`` over the object's grasps (the
 probability that the best grasp from there is reachable), ties broken by the
 mean (how many grasps are). To keep a query fast, grasps farther from the
 shoulder than the arm's largest reach (from the model's FK samples, plus the
-tolerance and ``MARGIN``) are not scored (probability 0), and the grid is
+tolerance and ``qgmm.reach_model.FAR_MARGIN``) are not scored (probability 0), and the grid is
 scored with at most ``max_grasps`` grasps (an even subsample); the ``refine``
 best bases are then rescored with every grasp, and the ``verify`` best of those
 are solved by IK on their ``ik_grasps`` most probable grasps. The answer is the
@@ -37,7 +37,6 @@ from ._validation import check_callback, check_int, check_number, float_array, r
 __all__ = ["place_base", "BasePlacement"]
 
 Array = NDArray[np.float64]
-MARGIN = 0.02  # m beyond the largest FK reach that still gets scored
 CHUNK = 65_536  # poses scored at once
 
 
@@ -193,7 +192,7 @@ def place_base(reach_model, grasps: ArrayLike, object_pose: ArrayLike | None,
     ys = np.arange(reg[2], reg[3] + 1e-9, resolution)
     yaws = np.arange(n_yaw, dtype=np.float64) * (2 * np.pi / n_yaw)
     tol = _check_tolerance(tuple(reach_model.meta.get("tolerance", (0.002, 2.0))))
-    reach = float(reach_model.meta.get("max_radius", np.inf)) + tol[0] + MARGIN
+    reach = reach_model.reach_limit()
     sub = W if W.shape[0] <= max_grasps else \
         W[np.linspace(0, W.shape[0] - 1, max_grasps).round().astype(int)]
 

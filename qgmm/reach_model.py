@@ -65,6 +65,9 @@ BOX_PAD = 0.05  # m, the candidate box around the FK positions' bounding box
 NEAR_POSITION = 0.03  # m, noise of the near-boundary candidates
 NEAR_ANGLE = 20.0  # deg
 LOG_FLOOR = -40.0  # FK log-densities below this are all "far outside"
+#: Metres beyond the largest FK reach (plus the tolerance) where P(reachable) is 0: IK reached
+#: no pose of the bundled Panda farther than the FK reach plus the position tolerance.
+FAR_MARGIN = 0.02
 #: Shares of the labelled candidates: mixtures + logistic / isotonic / quality.
 SPLIT = (0.7, 0.15, 0.15)
 IK_STARTS = 4
@@ -368,9 +371,24 @@ class ReachModel:
         """``(N,)`` the logistic score (log-odds before calibration) of ambient poses."""
         return self.features(X) @ self.coef[:-1] + self.coef[-1]
 
+    def reach_limit(self) -> float:
+        """Metres from the shoulder beyond which no pose is reachable: the largest FK reach
+        (``meta["max_radius"]``) plus the position tolerance and ``FAR_MARGIN`` (``inf`` if
+        the model does not record its reach)."""
+        tol = self.meta.get("tolerance", (0.0, 0.0))
+        return float(self.meta.get("max_radius", np.inf)) + float(tol[0]) + FAR_MARGIN
+
     def probability_ambient(self, X: Array) -> Array:
-        """``(N,)`` calibrated ``P(reachable)`` of ambient poses ``X (N, 7)``."""
-        return np.interp(self.score(X), self.knots[0], self.knots[1])
+        """``(N,)`` calibrated ``P(reachable)`` of ambient poses ``X (N, 7)``; 0 beyond
+        :meth:`reach_limit` (the mixtures are not evaluated there)."""
+        near = np.einsum("ij,ij->i", X[:, :3] - self.shoulder, X[:, :3] - self.shoulder) \
+            <= self.reach_limit() ** 2
+        out = np.zeros(X.shape[0])
+        if near.all():
+            return np.interp(self.score(X), self.knots[0], self.knots[1])
+        if near.any():
+            out[near] = np.interp(self.score(X[near]), self.knots[0], self.knots[1])
+        return out
 
     def probability(self, positions: ArrayLike, quaternions: ArrayLike) -> Array:
         """Calibrated ``P(reachable)`` ``(N,)`` of poses ``positions (N, 3)`` metres and
@@ -385,9 +403,12 @@ class ReachModel:
                              f"got {P.shape} and {Q.shape}")
         if P.size and np.max(np.abs(P)) > MAX_ABS_VALUE:  # squared distances would overflow
             raise ValueError(f"positions must lie within ±{MAX_ABS_VALUE:g} m")
-        if np.any(np.max(np.abs(Q), axis=1) < 1e-12):
+        scale = np.max(np.abs(Q), axis=1, keepdims=True) if Q.size else np.ones((0, 1))
+        if np.any(scale < 1e-12):
             raise ValueError("quaternions must not be zero")
-        p = self.probability_ambient(np.column_stack([P, quat.canonical(quat.normalize(Q))]))
+        # scaled by the largest component (no overflow of the norm); the mixtures normalise
+        # again and do not depend on the sign, so no canonical sign is needed here
+        p = self.probability_ambient(np.column_stack([P, Q / scale]))
         return p[0] if single else p
 
     def check_robot(self, robot, link: str | None = None) -> None:

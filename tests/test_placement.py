@@ -46,7 +46,7 @@ def test_frames_against_scipy(grasps):
 def test_grid_scores_are_the_max_probability(ur3, grasps):
     """Each grid cell: the largest calibrated probability over the grasps in that base's
     frame, grasps beyond the arm's reach (shoulder distance) counting as 0."""
-    from qgmm.placement import MARGIN
+    from qgmm.reach_model import FAR_MARGIN as MARGIN
 
     _, model = ur3
     reach = model.meta["max_radius"] + TOL[0] + MARGIN

@@ -119,3 +119,26 @@ def test_candidates_are_checked(ur3, box):
             reachable_grasps(model, gm, [0.3, 0, 0.2], [1, 0, 0, 0], candidates=bad)
     with pytest.raises(ValueError, match="verify_seconds"):
         reachable_grasps(model, gm, [0.3, 0, 0.2], [1, 0, 0, 0], verify_seconds=-1)
+
+
+def test_nothing_is_reachable_beyond_the_reach_limit(ur3):
+    """Beyond ``reach_limit()`` P(reachable) is 0 and IK (16 starts) reaches none of 300
+    poses there; inside it, P is the calibrated score, as without the limit."""
+    from qgmm.reach_model import haar_quaternions
+
+    robot, model = ur3
+    rng = np.random.default_rng(8)
+    n = 300
+    d = rng.standard_normal((n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    limit = model.reach_limit()
+    far = np.column_stack([model.shoulder + d * rng.uniform(limit, limit + 0.1, (n, 1)),
+                           haar_quaternions(n, rng)])
+    assert np.all(model.probability_ambient(far) == 0.0)
+    ik = robot.ik(far[:, :3], far[:, 3:], n_starts=16, random_state=0, position_tol=TOL[0],
+                  angle_tol=TOL[1])
+    assert not np.any(ik.success)
+    near = np.column_stack([model.shoulder + d * rng.uniform(0.0, limit, (n, 1)),
+                            haar_quaternions(n, rng)])
+    np.testing.assert_array_equal(model.probability_ambient(near),
+                                  np.interp(model.score(near), *model.knots))
