@@ -28,7 +28,10 @@ random poses around each robot (half upright, half tilted, some out of
 reach), their grasps labelled by IK at 2 mm / 2 deg: fraction MAE of
 ``reachable_grasps`` (calibrated default call), expected calibration error of
 the per-grasp ``P(reachable)``, within-pose and pooled ROC-AUC, and how often
-the IK-verified best grasp is found where IK reaches some sampled grasp.
+the IK-verified best grasp is found where IK reaches some sampled grasp (the
+default call, whose best grasp is a draw of the grasp model, and the call with
+the sampled grasps as ``candidates``). Last, the label noise of the ground truth:
+the first test poses labelled again by IK with many more starts.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ NAME = "reachability"
 SPACE = Space(position=3, orientation="quaternion")
 TOLERANCES = ((0.025, 25.0), (0.002, 2.0))
 IK_STARTS = 4
+#: IK starts of the re-labelling that measures the label noise of the 4-start labels.
+RELABEL_STARTS = 32
 IK_CHUNK = 4096
 #: Robots: name -> (example-robot-data path or None for the bundled Panda, link or None).
 ROBOTS = {"panda": (None, None), "ur5": ("ur_description/urdf/ur5_robot.urdf", None),
@@ -70,10 +75,11 @@ def settings(quick: bool) -> dict:
     if quick:
         return {"robots": ["panda", "ur3"], "fk": 5000, "candidates": 2000, "test": 1000,
                 "tune": 500, "components": 8, "fk_components": 6, "map_factor": 4,
-                "grasp_poses": 8, "grasps": 30, "mc_samples": 300, "seed": 0}
-    return {"robots": ["panda", "ur5", "xarm7"], "fk": 50_000, "candidates": 20_000,
+                "grasp_poses": 8, "grasps": 30, "mc_samples": 300, "relabel": 100, "seed": 0}
+    return {"robots": ["panda", "ur5", "xarm7"], "fk": 50_000, "candidates": 40_000,
             "test": 20_000, "tune": 4000, "components": 32, "fk_components": 16,
-            "map_factor": 20, "grasp_poses": 60, "grasps": 100, "mc_samples": 1000, "seed": 0}
+            "map_factor": 20, "grasp_poses": 60, "grasps": 100, "mc_samples": 1000,
+            "relabel": 1000, "seed": 0}
 
 
 def load_robot(name: str):
@@ -137,6 +143,7 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
     report = Reporter(NAME, callback, quiet)
     rows: list[dict] = []
     grasp_rows: list[dict] = []
+    noise_rows: list[dict] = []
     for name in cfg["robots"]:
         robot = load_robot(name)
         robot.sample_reachable(100, rng=0)  # first call: kernel loading, not sampling
@@ -161,6 +168,14 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
             y = label(robot, test, tol, seed, report, f"{name} test {tag}")
             test_rate = n / (time.perf_counter() - t1)
             y_tune = label(robot, tune, tol, seed + 1)
+            m = min(cfg["relabel"], n)
+            again = np.asarray(robot.ik(test[:m, :3], test[:m, 3:], n_starts=RELABEL_STARTS,
+                                        random_state=seed + 2, position_tol=tol[0],
+                                        angle_tol=tol[1]).success, dtype=bool)
+            noise_rows.append({"robot": name, "tolerance": tag, "poses": m,
+                               "up": int(np.sum(again & ~y[:m])),
+                               "down": int(np.sum(y[:m] & ~again)),
+                               "positives": float(y[:m].mean())})
             report(f"{name} {tag}: {y.mean():.1%} of the test poses reachable "
                    f"({test_rate:.0f} IK labels/s)")
             t2 = time.perf_counter()
@@ -214,7 +229,7 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
                        f"{r['auc']:.3f} {r['bytes'] / 1000:.0f} kB {us:.2f} us/pose")
             if tol == TOLERANCES[1]:
                 grasp_rows.extend(_grasp_protocol(name, robot, model, FK, near, rad, cfg, report))
-    return _result(rows, grasp_rows, cfg, report, out)
+    return _result(rows, grasp_rows, noise_rows, cfg, report, out)
 
 
 def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict]:
@@ -304,7 +319,7 @@ def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict
     return out
 
 
-def _result(rows, grasp_rows, cfg, report, out) -> Result:
+def _result(rows, grasp_rows, noise_rows, cfg, report, out) -> Result:
     result = Result(NAME)
     table = Table(f"Poses uniform in a box around each robot x uniform SO(3), {cfg['test']} per "
                   f"robot, IK labels ({IK_STARTS} starts)",
@@ -329,8 +344,17 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
                r["best_found_set"], r["claimed_set"], r["ik_per_pose"], r["poses"],
                r["poses_any"], r["reachable"], r["ms_per_pose"])
     gt.digits = 3
-    result.tables = {"summary": table, "grasps": gt}
-    result.summary = {"rows": rows, "grasps": grasp_rows, "config": cfg}
+    nt = Table(f"Label noise: the first test poses re-labelled by IK with {RELABEL_STARTS} "
+               f"starts", ["robot", "tolerance", "poses", "unreachable -> reachable",
+                           "reachable -> unreachable", "labels flipped",
+                           "accuracy ceiling", "reachable share"])
+    for r in noise_rows:
+        flipped = (r["up"] + r["down"]) / max(r["poses"], 1)
+        nt.add(r["robot"], r["tolerance"], r["poses"], r["up"], r["down"], flipped,
+               1.0 - flipped, r["positives"])
+    nt.digits = 4
+    result.tables = {"summary": table, "grasps": gt, "noise": nt}
+    result.summary = {"rows": rows, "grasps": grasp_rows, "noise": noise_rows, "config": cfg}
     result.notes = [
         f"- Sizes: {cfg['fk']} FK samples per robot (the maps' second rows: "
         f"{cfg['map_factor']}x as many), {cfg['candidates']} IK-labelled candidates per "
@@ -356,6 +380,10 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
         "grasps, so the best grasp is one of them; 'claimed' counts the poses where the "
         "verifying IK reaches one that the labelling IK (another seed) did not.",
         "- 'IK solves per pose': candidates the default call's verification solved, mean.",
+        f"- Label noise: the first {cfg['relabel']} test poses of each robot and tolerance "
+        f"labelled again by IK with {RELABEL_STARTS} starts (another seed); a flipped label "
+        "is an error of the 4-start ground truth (or of the re-labelling), so '1 - labels "
+        "flipped' bounds the accuracy any method can show against it.",
     ]
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
