@@ -30,8 +30,9 @@ the 1 % quantile of their log-density over their own training poses
    call, no threshold and no training data). The column "set" is the same
    error for the sampled grasps themselves (thresholded, or the mean
    calibrated probability: the reach model's share of the error).
-3. **Best grasp**: ``reachable_grasps(..., robot=panda)`` verifies its 16
-   best-ranked draws by IK and reports the best one IK reaches. "best grasp
+3. **Best grasp**: ``reachable_grasps(..., robot=panda)`` verifies its
+   best-ranked draws by IK in rank order until one is reached (at most 128)
+   and reports the first one IK reaches. "best grasp
    reachable": the share of reported best grasps that a second IK (another
    seed) reaches; "best found": the share of poses with an IK-reachable
    sampled grasp where a verified best grasp is reported; "missed poses": the
