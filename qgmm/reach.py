@@ -308,7 +308,8 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
         its joint vector and IK's errors), or none (``best_reachable`` False). Without a
         robot the best grasp is the model's prediction, not verified.
     verify : candidates solved by IK at most (highest rank first; in batches of 8, 16,
-        32, ... until one is reached).
+        32, ... until one is reached). With a :class:`ReachModel`, candidates beyond its
+        ``reach_limit()`` from the shoulder are not tried (no IK reaches them).
     verify_seconds : no further batch is started after this many seconds of IK.
     tolerance : ``(metres, degrees)`` of the IK check (default: the reach model's own,
         else 2 mm / 2 deg).
@@ -399,10 +400,15 @@ def reachable_grasps(reach_model, grasp_model, position: ArrayLike, quaternion: 
     verified = False
     check = _Check(None, None, float("nan"), float("nan"), 0, None)
     if robot is not None:
-        top = poses[order[:verify]]
+        ranked = order
+        if calibrated:   # beyond the model's reach limit IK cannot succeed: not tried
+            d = poses[order, :3] - reach_model.shoulder
+            ranked = order[np.einsum("ij,ij->i", d, d) <= reach_model.reach_limit() ** 2]
+        ranked = ranked[:verify]
+        top = poses[ranked]
         best7 = np.concatenate([best[pos], best[rot]])
         tried = np.concatenate([best7[None, :], top[1:]]) if refined else top
-        origin = np.concatenate([[idx], order[1:verify]]) if refined else order[:verify]
+        origin = np.concatenate([[idx], ranked[1:]]) if refined else ranked
         check = _verify(robot, reach_model, tried, tolerance, ik_starts, rng, link, tcp,
                         verify_seconds)
         verified = check.hit is not None
