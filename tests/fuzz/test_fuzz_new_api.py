@@ -375,9 +375,11 @@ def test_reachable_grasps_arguments(budget, arm, reach):
 
 def _reachable_numbers(out) -> dict:
     """The numbers of a ``ReachableGrasps`` (``overlap`` and ``threshold`` are NaN by
-    design for a calibrated reach model, which is neither a QGMM nor thresholded)."""
+    design for a calibrated reach model, which is neither a QGMM nor thresholded; the IK
+    errors are NaN without a robot)."""
+    nan_by_design = ("overlap", "threshold", "best_position_error_mm", "best_angle_error_deg")
     return {k: v for k, v in vars(out).items()
-            if k not in ("overlap", "threshold") and isinstance(v, (np.ndarray, float, int))}
+            if k not in nan_by_design and isinstance(v, (np.ndarray, float, int))}
 
 
 def _unit_best(out: dict) -> None:
