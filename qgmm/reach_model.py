@@ -19,8 +19,14 @@ distribution it will be asked about:
    ``NEAR_POSITION`` metres and ``NEAR_ANGLE`` degrees). Each is labelled by IK.
 2. **Generative classifier**: one QGMM fitted to the reachable candidates, one
    to the unreachable ones, and one to the FK poses; the log-density ratio of
-   the first two, the FK log-density (floored) and the distance from the
-   shoulder (and its square) are combined by a logistic regression.
+   the first two, the FK log-density (floored), the distance from the
+   shoulder (and its square) and which way the hand faces relative to the
+   direction from the shoulder (that direction in the hand frame, with its
+   products with the distance and its squares, and its height) are combined
+   by a logistic regression (``FEATURES``). The direction features carry what
+   the mixtures resolve least at the outer shell: there, only a hand facing
+   away from the shoulder is reachable. On the Panda at 25 mm / 25 deg they
+   raised the accuracy on box x SO(3) test poses from 0.948 to 0.977.
 3. **Calibration**: isotonic regression (pool-adjacent-violators) of the
    labels on the logistic score, on candidates the mixtures were not fitted to;
    its quality (accuracy, false-positive rate, ROC-AUC, expected calibration
@@ -31,7 +37,8 @@ isotonic calibration of the FK log-density alone, and of a density fitted with
 density-flattening sample weights (``1 / p_fk``), both rank and calibrate worse
 than the two-mixture classifier.
 
-Model files: JSON, format ``qgmm-reach-model`` version 1, holding the three
+Model files: JSON, format ``qgmm-reach-model`` version 2 (version 1 files, with
+the first four features only, are still read), holding the three
 mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the robot's name and a
 SHA-256 of its kinematics (joints, origins, axes, limits), the link, the TCP,
 the tolerance, the calibration and its measured quality. ``qgmm.load`` still
@@ -60,7 +67,15 @@ __all__ = ["ReachModel", "Cancelled", "load_reach_model", "bundled_reach_model",
 Array = NDArray[np.float64]
 SPACE = Space(position=3, orientation="quaternion")
 FORMAT = "qgmm-reach-model"
-VERSION = 1
+VERSION = 2
+#: The logistic stack's features (version 1 files have the first four only).
+FEATURES = ("log ratio", "fk log-density", "shoulder distance", "shoulder distance squared",
+            "radial x in hand", "radial y in hand", "radial z in hand",
+            "radial x in hand times distance", "radial y in hand times distance",
+            "radial z in hand times distance", "radial x in hand squared",
+            "radial y in hand squared", "radial z in hand squared", "radial height",
+            "radial height times distance")
+FEATURES_V1 = FEATURES[:4]
 BOX_PAD = 0.05  # m, the candidate box around the FK positions' bounding box
 NEAR_POSITION = 0.03  # m, noise of the near-boundary candidates
 NEAR_ANGLE = 20.0  # deg
@@ -341,8 +356,8 @@ class ReachModel:
         positive = mixture(Xf[yf], n_components, 1)
         negative = mixture(Xf[~yf], n_components, 2)
         shoulder = shoulder_point(robot, link)
-        model = cls(positive, negative, fk_model, np.zeros(5), (np.zeros(2), np.zeros(2)),
-                    shoulder, {}, {})
+        model = cls(positive, negative, fk_model, np.zeros(len(FEATURES) + 1),
+                    (np.zeros(2), np.zeros(2)), shoulder, {}, {})
         model.coef = logistic_fit(model.features(Xf), yf.astype(np.float64))
         model.knots = isotonic_fit(model.score(C[cal_i]), y[cal_i])
         p_test = model.probability_ambient(C[test_i])
@@ -359,13 +374,27 @@ class ReachModel:
         return model
 
     # ---------------------------------------------------------- queries
+    @property
+    def n_features(self) -> int:
+        """Features of the logistic stack: 15 (``FEATURES``), or 4 for a version 1 file."""
+        return self.coef.size - 1
+
     def features(self, X: Array) -> Array:
-        """``(N, 4)``: log-density ratio reachable/unreachable, floored FK log-density,
-        shoulder distance and its square, of ambient poses ``X (N, 7)``."""
+        """``(N, n_features)`` features of ambient poses ``X (N, 7)`` (``FEATURES``):
+        log-density ratio reachable/unreachable, floored FK log-density, shoulder distance
+        ``r`` and ``r^2``; then the unit direction from the shoulder expressed in the hand
+        frame ``v = R^T u`` (which way the hand faces relative to the arm's reach), ``v r``,
+        ``v^2``, the direction's height ``u_z`` and ``u_z r``."""
         ratio = self.positive.score_samples(X) - self.negative.score_samples(X)
         base = np.maximum(self.fk.score_samples(X), LOG_FLOOR)
-        r = np.linalg.norm(X[:, :3] - self.shoulder, axis=1)
-        return np.column_stack([ratio, base, r, r * r])
+        d = X[:, :3] - self.shoulder
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        if self.n_features == len(FEATURES_V1):
+            return np.column_stack([ratio, base, r, r * r])
+        u = d / np.maximum(r, 1e-12)[:, None]
+        v = np.einsum("nji,nj->ni", quat.to_matrix(X[:, 3:]), u)
+        return np.column_stack([ratio, base, r, r * r, v, v * r[:, None], v * v, u[:, 2],
+                                u[:, 2] * r])
 
     def score(self, X: Array) -> Array:
         """``(N,)`` the logistic score (log-odds before calibration) of ambient poses."""
@@ -442,13 +471,14 @@ class ReachModel:
 
     # ---------------------------------------------------------- files
     def to_dict(self) -> dict[str, Any]:
-        """The JSON-ready document (format ``qgmm-reach-model``, version 1)."""
+        """The JSON-ready document (format ``qgmm-reach-model``, version 2; 1 for a model
+        read from a version 1 file)."""
         from .io import model_to_dict
 
-        return {"format": FORMAT, "version": VERSION, "meta": self.meta,
+        version = VERSION if self.n_features == len(FEATURES) else 1
+        return {"format": FORMAT, "version": version, "meta": self.meta,
                 "quality": self.quality, "shoulder": self.shoulder.tolist(),
-                "calibration": {"features": ["log ratio", "fk log-density", "shoulder distance",
-                                             "shoulder distance squared"],
+                "calibration": {"features": list(FEATURES[:self.n_features]),
                                 "coef": self.coef.tolist(), "knots_x": self.knots[0].tolist(),
                                 "knots_y": self.knots[1].tolist()},
                 "mixtures": {"positive": model_to_dict(self.positive),
@@ -469,15 +499,20 @@ class ReachModel:
 
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise fail(f"not a reach model file (expected \"format\": \"{FORMAT}\")")
-        if doc.get("version") != VERSION:
-            raise fail(f"reach model version {doc.get('version')!r} is not supported "
-                       f"(this qgmm reads version {VERSION})")
+        version = doc.get("version")
+        if version not in (1, VERSION):
+            raise fail(f"reach model version {version!r} is not supported "
+                       f"(this qgmm reads versions 1 and {VERSION})")
+        names = FEATURES_V1 if version == 1 else FEATURES
         try:
             mix = doc["mixtures"]
             models = [model_from_dict(mix[k], f"{source} mixtures.{k}")
                       for k in ("positive", "negative", "fk")]
             cal = doc["calibration"]
-            coef = float_array(cal["coef"], "calibration.coef", shape=(5,), finite=True)
+            coef = float_array(cal["coef"], "calibration.coef", shape=(len(names) + 1,),
+                               finite=True)
+            if version != 1 and tuple(cal.get("features", ())) != FEATURES:
+                raise ValueError(f"calibration.features must be {list(FEATURES)}")
             kx = float_array(cal["knots_x"], "calibration.knots_x", shape=(None,), finite=True)
             ky = float_array(cal["knots_y"], "calibration.knots_y", shape=(kx.size,),
                              finite=True)

@@ -239,3 +239,50 @@ def test_a_model_of_another_robot_is_refused(ur3, grasp_model):
         reachable_grasps(model, grasp_model, [0.3, 0, 0.2], [1, 0, 0, 0], robot=panda)
     with pytest.raises(ValueError, match="other kinematics"):
         place_base(model, np.zeros((1, 7)) + [0, 0, 0, 1, 0, 0, 0], None, (0, 1, 0, 1), panda)
+
+
+def test_direction_features_against_scipy(ur3):
+    """The stack's direction features: the unit vector from the shoulder in the hand frame
+    (scipy's inverse rotation applied to it), times the distance, squared, and its height."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import FEATURES
+
+    _, model = ur3
+    rng = np.random.default_rng(4)
+    X = np.column_stack([rng.uniform(-0.5, 0.5, (50, 3)), haar_quaternions(50, rng)])
+    F = model.features(X)
+    assert F.shape == (50, len(FEATURES)) and model.n_features == len(FEATURES)
+    d = X[:, :3] - model.shoulder
+    r = np.linalg.norm(d, axis=1)
+    u = d / r[:, None]
+    v = Rotation.from_quat(X[:, [4, 5, 6, 3]]).inv().apply(u)
+    np.testing.assert_allclose(F[:, 2], r)
+    np.testing.assert_allclose(F[:, 4:7], v, atol=1e-12)
+    np.testing.assert_allclose(F[:, 7:10], v * r[:, None], atol=1e-12)
+    np.testing.assert_allclose(F[:, 10:13], v * v, atol=1e-12)
+    np.testing.assert_allclose(F[:, 13:], np.column_stack([u[:, 2], u[:, 2] * r]), atol=1e-12)
+
+
+def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
+    import json
+
+    _, model = ur3
+    doc = model.to_dict()
+    assert doc["version"] == 2 and len(doc["calibration"]["coef"]) == 16
+    doc["version"] = 1
+    doc["calibration"]["coef"] = doc["calibration"]["coef"][:4] + [0.5]
+    doc["calibration"]["features"] = doc["calibration"]["features"][:4]
+    (tmp_path / "v1.json").write_text(json.dumps(doc))
+    old = ReachModel.load(tmp_path / "v1.json")
+    X = np.column_stack([np.full((20, 3), 0.2), haar_quaternions(20, np.random.default_rng(0))])
+    assert old.n_features == 4 and old.features(X).shape == (20, 4)
+    np.testing.assert_allclose(old.score(X), model.features(X)[:, :4] @ old.coef[:4] + 0.5)
+    again = old.to_dict()
+    assert again["version"] == 1 and again["calibration"] == doc["calibration"]
+    (tmp_path / "again.json").write_text(json.dumps(again))
+    assert ReachModel.load(tmp_path / "again.json").n_features == 4
+    doc["version"] = 2   # four coefficients are not a version 2 model
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bad.json: .*calibration.coef"):
+        ReachModel.load(tmp_path / "bad.json")
