@@ -168,6 +168,9 @@ class ReachableGrasps:
         if self.best_verified:
             lines.append(f"best grasp ({what}{prob}; reached by IK): {pose}")
             lines.append(f"IK: {errors}")
+        elif self.n_verified == 0:
+            lines.append(f"no grasp reachable: every candidate lies beyond the reach model's "
+                         f"reach limit (no IK tried); the top-ranked one: {pose}")
         else:
             lines.append(f"no grasp reachable: IK reached none of the {self.n_verified} "
                          f"best-ranked candidates; the top-ranked one (NOT reachable): {pose}")

@@ -106,7 +106,7 @@ def test_verified_grasp_carries_ik_errors_and_tolerance(ur3, box):
     far = reachable_grasps(model, gm, [4.0, 0, 0], [1, 0, 0, 0], n_samples=200, random_state=0,
                            robot=robot, candidates=own[:40], verify=30)
     assert not far.best_verified and not far.best_reachable and far.best_joints is None
-    assert far.n_verified == 0 and "no grasp reachable" in far.summary()  # beyond reach_limit
+    assert far.n_verified == 0 and "beyond the reach model's reach limit" in far.summary()
     # a plain mixture has no reach limit: every candidate up to `verify` is tried
     plain = reachable_grasps(model.fk, gm, [4.0, 0, 0], [1, 0, 0, 0], n_samples=200,
                              random_state=0, robot=robot, candidates=own[:40], verify=30)
