@@ -28,7 +28,10 @@ random poses around each robot (half upright, half tilted, some out of
 reach), their grasps labelled by IK at 2 mm / 2 deg: fraction MAE of
 ``reachable_grasps`` (calibrated default call), expected calibration error of
 the per-grasp ``P(reachable)``, within-pose and pooled ROC-AUC, and how often
-the IK-verified best grasp is found where IK reaches some sampled grasp.
+the IK-verified best grasp is found where IK reaches some sampled grasp (the
+default call, whose best grasp is a draw of the grasp model, and the call with
+the sampled grasps as ``candidates``). Last, the label noise of the ground truth:
+the first test poses labelled again by IK with many more starts.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ NAME = "reachability"
 SPACE = Space(position=3, orientation="quaternion")
 TOLERANCES = ((0.025, 25.0), (0.002, 2.0))
 IK_STARTS = 4
+#: IK starts of the re-labelling that measures the label noise of the 4-start labels.
+RELABEL_STARTS = 32
 IK_CHUNK = 4096
 #: Robots: name -> (example-robot-data path or None for the bundled Panda, link or None).
 ROBOTS = {"panda": (None, None), "ur5": ("ur_description/urdf/ur5_robot.urdf", None),
@@ -70,10 +75,11 @@ def settings(quick: bool) -> dict:
     if quick:
         return {"robots": ["panda", "ur3"], "fk": 5000, "candidates": 2000, "test": 1000,
                 "tune": 500, "components": 8, "fk_components": 6, "map_factor": 4,
-                "grasp_poses": 8, "grasps": 30, "mc_samples": 300, "seed": 0}
-    return {"robots": ["panda", "ur5", "xarm7"], "fk": 50_000, "candidates": 20_000,
+                "grasp_poses": 8, "grasps": 30, "mc_samples": 300, "relabel": 100, "seed": 0}
+    return {"robots": ["panda", "ur5", "xarm7"], "fk": 50_000, "candidates": 40_000,
             "test": 20_000, "tune": 4000, "components": 32, "fk_components": 16,
-            "map_factor": 20, "grasp_poses": 60, "grasps": 100, "mc_samples": 1000, "seed": 0}
+            "map_factor": 20, "grasp_poses": 60, "grasps": 100, "mc_samples": 1000,
+            "relabel": 1000, "seed": 0}
 
 
 def load_robot(name: str):
@@ -137,6 +143,7 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
     report = Reporter(NAME, callback, quiet)
     rows: list[dict] = []
     grasp_rows: list[dict] = []
+    noise_rows: list[dict] = []
     for name in cfg["robots"]:
         robot = load_robot(name)
         robot.sample_reachable(100, rng=0)  # first call: kernel loading, not sampling
@@ -161,6 +168,14 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
             y = label(robot, test, tol, seed, report, f"{name} test {tag}")
             test_rate = n / (time.perf_counter() - t1)
             y_tune = label(robot, tune, tol, seed + 1)
+            m = min(cfg["relabel"], n)
+            again = np.asarray(robot.ik(test[:m, :3], test[:m, 3:], n_starts=RELABEL_STARTS,
+                                        random_state=seed + 2, position_tol=tol[0],
+                                        angle_tol=tol[1]).success, dtype=bool)
+            noise_rows.append({"robot": name, "tolerance": tag, "poses": m,
+                               "up": int(np.sum(again & ~y[:m])),
+                               "down": int(np.sum(y[:m] & ~again)),
+                               "positives": float(y[:m].mean())})
             report(f"{name} {tag}: {y.mean():.1%} of the test poses reachable "
                    f"({test_rate:.0f} IK labels/s)")
             t2 = time.perf_counter()
@@ -214,7 +229,7 @@ def run(quick: bool = False, out: Path | None = None, samples: int | None = None
                        f"{r['auc']:.3f} {r['bytes'] / 1000:.0f} kB {us:.2f} us/pose")
             if tol == TOLERANCES[1]:
                 grasp_rows.extend(_grasp_protocol(name, robot, model, FK, near, rad, cfg, report))
-    return _result(rows, grasp_rows, cfg, report, out)
+    return _result(rows, grasp_rows, noise_rows, cfg, report, out)
 
 
 def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict]:
@@ -253,15 +268,26 @@ def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict
         scores = {"ReachModel P": model.probability_ambient(flat),
                   "FK density": model.fk.score_samples(flat),
                   "nearest FK sample": near.score(flat), "max radius": rad.score(flat)}
-        pred, found, any_ok, times = np.empty(n), 0, 0, []
+        pred, times = np.empty(n), []
+        count = dict.fromkeys(("found", "extra", "found_set", "claimed_set", "tried"), 0)
         for i in range(n):
             t0 = time.perf_counter()
             res = reachable_grasps(model, gm, P[i], Q[i], n_samples=cfg["mc_samples"],
-                                   random_state=seed, robot=robot, verify=16)
+                                   random_state=seed, robot=robot)
             times.append(time.perf_counter() - t0)
+            own = reachable_grasps(model, gm, P[i], Q[i], n_samples=cfg["mc_samples"],
+                                   random_state=seed, robot=robot,
+                                   candidates=np.column_stack([grasps.positions[pick[i]],
+                                                               grasps.quaternions[pick[i]]]))
             pred[i] = res.fraction
-            any_ok += bool(y[i].any())
-            found += bool(y[i].any() and res.best_verified)
+            some = bool(y[i].any())
+            count["found"] += some and res.best_verified
+            count["extra"] += (not some) and res.best_verified
+            count["found_set"] += some and own.best_verified
+            count["claimed_set"] += (not some) and own.best_verified
+            count["tried"] += res.n_verified
+        any_ok = int(y.any(axis=1).sum())
+        found = count["found"]
         true = y.mean(axis=1)
         set_frac = scores["ReachModel P"].reshape(n, -1).mean(axis=1)
         for method, s in scores.items():
@@ -277,16 +303,23 @@ def _grasp_protocol(name, robot, model, FK, near, rad, cfg, report) -> list[dict
                    "within_auc": float(np.mean(within)) if within else np.nan,
                    "pooled_auc": roc_auc(s[y.ravel()], s[~y.ravel()]),
                    "best_found": found / any_ok if (calibrated and any_ok) else np.nan,
+                   "best_extra": count["extra"] if calibrated else np.nan,
+                   "best_found_set": count["found_set"] / any_ok if (calibrated and any_ok)
+                   else np.nan,
+                   "claimed_set": count["claimed_set"] if calibrated else np.nan,
+                   "ik_per_pose": count["tried"] / n if calibrated else np.nan,
                    "poses": n, "poses_any": any_ok, "reachable": float(y.mean()),
                    "ms_per_pose": 1000 * float(np.mean(times)) if calibrated else np.nan}
             out.append(row)
         report(f"  grasps of {obj}: {y.mean():.1%} reachable, fraction MAE "
                f"{out[-4]['frac_mae']:.3f}, within-pose AUC {out[-4]['within_auc']:.3f}, "
-               f"best grasp found at {found}/{any_ok} poses")
+               f"best grasp found at {found}/{any_ok} poses (of the sampled grasps: "
+               f"{count['found_set']}/{any_ok}; claimed at {count['claimed_set']} of "
+               f"{n - any_ok} poses without one)")
     return out
 
 
-def _result(rows, grasp_rows, cfg, report, out) -> Result:
+def _result(rows, grasp_rows, noise_rows, cfg, report, out) -> Result:
     result = Result(NAME)
     table = Table(f"Poses uniform in a box around each robot x uniform SO(3), {cfg['test']} per "
                   f"robot, IK labels ({IK_STARTS} starts)",
@@ -301,15 +334,27 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
     gt = Table("Grasp protocol (2 mm / 2 deg): objects at random poses (half tilted)",
                ["robot", "object", "score", "fraction MAE (default call)",
                 "fraction MAE (sampled grasps)", "ECE", "within-pose AUC", "pooled AUC",
-                "best grasp found (IK-verified)", "poses", "poses with a reachable grasp",
-                "reachable grasps", "ms per pose"])
+                "best grasp found (draws)", "draw verified, no sampled grasp reachable",
+                "best grasp found (sampled grasps)",
+                "claimed, no sampled grasp reachable (sampled grasps)", "IK solves per pose",
+                "poses", "poses with a reachable grasp", "reachable grasps", "ms per pose"])
     for r in grasp_rows:
         gt.add(r["robot"], r["object"], r["method"], r["frac_mae"], r["frac_mae_set"], r["ece"],
-               r["within_auc"], r["pooled_auc"], r["best_found"], r["poses"], r["poses_any"],
-               r["reachable"], r["ms_per_pose"])
+               r["within_auc"], r["pooled_auc"], r["best_found"], r["best_extra"],
+               r["best_found_set"], r["claimed_set"], r["ik_per_pose"], r["poses"],
+               r["poses_any"], r["reachable"], r["ms_per_pose"])
     gt.digits = 3
-    result.tables = {"summary": table, "grasps": gt}
-    result.summary = {"rows": rows, "grasps": grasp_rows, "config": cfg}
+    nt = Table(f"Label noise: the first test poses re-labelled by IK with {RELABEL_STARTS} "
+               f"starts", ["robot", "tolerance", "poses", "unreachable -> reachable",
+                           "reachable -> unreachable", "labels flipped",
+                           "accuracy ceiling", "reachable share"])
+    for r in noise_rows:
+        flipped = (r["up"] + r["down"]) / max(r["poses"], 1)
+        nt.add(r["robot"], r["tolerance"], r["poses"], r["up"], r["down"], flipped,
+               1.0 - flipped, r["positives"])
+    nt.digits = 4
+    result.tables = {"summary": table, "grasps": gt, "noise": nt}
+    result.summary = {"rows": rows, "grasps": grasp_rows, "noise": noise_rows, "config": cfg}
     result.notes = [
         f"- Sizes: {cfg['fk']} FK samples per robot (the maps' second rows: "
         f"{cfg['map_factor']}x as many), {cfg['candidates']} IK-labelled candidates per "
@@ -324,9 +369,21 @@ def _result(rows, grasp_rows, cfg, report, out) -> Result:
         "(compare within a run).",
         "- The ground truth is IK success (4 starts); an IK miss on a reachable pose counts "
         "as unreachable.",
-        "- 'best grasp found': at poses where IK reaches at least one sampled grasp, the "
-        "share where `reachable_grasps(..., robot=...)` returns an IK-verified best grasp; "
-        "by construction it never returns an unverified one.",
+        "- 'best grasp found (draws)': at poses where IK reaches at least one of the 100 "
+        "sampled grasps, the share where the default `reachable_grasps(..., robot=...)` "
+        "returns an IK-verified best grasp (a draw of the grasp model; ranked by P(reachable), "
+        "then grasp density, verified in rank order until one is reached, at most 128); by "
+        "construction it never returns an unverified one. 'draw verified, no sampled grasp "
+        "reachable': poses where none of the sampled grasps is reached by the labelling IK, "
+        "but a draw of the grasp model (which models all of the object's grasps, not the "
+        "100) is. '(sampled grasps)': the same call with `candidates=` the 100 sampled "
+        "grasps, so the best grasp is one of them; 'claimed' counts the poses where the "
+        "verifying IK reaches one that the labelling IK (another seed) did not.",
+        "- 'IK solves per pose': candidates the default call's verification solved, mean.",
+        f"- Label noise: the first {cfg['relabel']} test poses of each robot and tolerance "
+        f"labelled again by IK with {RELABEL_STARTS} starts (another seed); a flipped label "
+        "is an error of the 4-start ground truth (or of the re-labelling), so '1 - labels "
+        "flipped' bounds the accuracy any method can show against it.",
     ]
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
