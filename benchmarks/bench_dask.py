@@ -21,9 +21,12 @@ initialisation (a random subsample gathered from the files) and
 callback (initialisation + iteration 1), and the peak RSS of each worker and
 of the client. The folder is deleted at the end unless ``--keep-store``.
 
-    python benchmarks/bench_dask.py --quick
-    python benchmarks/bench_dask.py --n 10000000 --k 16 --out benchmarks/results/dask.md
-    python benchmarks/bench_dask.py --n 0 --store-n 100000000 --tmp /tmp --out ...
+Part 1 runs once per ``--backend`` (the Dask pass ships the client's backend to the
+workers); part 2 and the malloc comparison use the active backend.
+
+    python benchmarks/bench_dask.py --out benchmarks/results/dask.md
+    python benchmarks/bench_dask.py --n 10000000 --store-n 0 --backend numba
+    python benchmarks/bench_dask.py --n 0 --store-n 100000000 --store-block 1000000 --tmp /tmp
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 from common import (
+    backends,
     base_parser,
     emit,
     environment_report,
@@ -168,59 +172,68 @@ def overhead_only(args) -> str:
             f"{len(stamps.times) - 1} intervals); 1-minute load average {load1():.2f}.\n")
 
 
-def part_memory_vs_cluster(args) -> str:
+def part_memory_vs_cluster(args, names) -> str:
     import dask
     from distributed import get_task_stream, wait
+
+    import qgmm
 
     n, K, block, iters = args.n, args.k, args.block, args.iters
     X = np.concatenate([pose_block(i, rows) for i, rows in enumerate(block_sizes(n, block))])
     means = X[np.linspace(0, n - 1, K).astype(int)]
     rows, loads = [], [load1()]
-
-    mem, mem_t, mem_total = fit(X, K, iters, means)
-    loads.append(load1())
-    from qgmm import kernels
-
-    rows.append([f"in memory ({kernels.get_backend()} backend, 1 process)",
-                 f"{mem_t.per_iteration():.3f}", "1.00",
-                 f"{mem_total:.1f}", "-", f"{peak_rss_bytes() / 2**30:.2f} (this process)"])
+    mem = {}
+    for b in names:
+        with qgmm.set_backend(b):
+            mem[b] = fit(X, K, iters, means)
+        loads.append(load1())
+        model, stamps, total = mem[b]
+        rows.append(["in memory, 1 process", b, f"{stamps.per_iteration():.3f}", "1.00",
+                     f"{total:.1f}", "-", f"{peak_rss_bytes() / 2**30:.2f} (this process)"])
+    ref = mem[names[0]][0].means_
 
     if not args.no_threads:
-        with dask.config.set(scheduler="threads", num_workers=args.workers):
-            thr, thr_t, thr_total = fit(dask_poses(n, block).persist(), K, iters, means)
-        loads.append(load1())
-        rows.append([f"dask threaded scheduler, {args.workers} threads",
-                     f"{thr_t.per_iteration():.3f}",
-                     f"{thr_t.per_iteration() / mem_t.per_iteration():.2f}", f"{thr_total:.1f}",
-                     f"{np.abs(thr.means_ - mem.means_).max():.1e}", "-"])
-        del thr
+        for b in names:
+            with dask.config.set(scheduler="threads", num_workers=args.workers), \
+                    qgmm.set_backend(b):
+                thr, thr_t, thr_total = fit(dask_poses(n, block).persist(), K, iters, means)
+            loads.append(load1())
+            rows.append([f"dask threaded scheduler, {args.workers} threads", b,
+                         f"{thr_t.per_iteration():.3f}",
+                         f"{thr_t.per_iteration() / mem[b][1].per_iteration():.2f}",
+                         f"{thr_total:.1f}", f"{np.abs(thr.means_ - ref).max():.1e}", "-"])
+            del thr
 
     lc, client = cluster(args.workers)
+    overheads: list[float] = []
     with lc, client:
         Xd = dask_poses(n, block).persist()
         wait(Xd)
-        with get_task_stream(client) as stream:
-            wall0 = time.time()
-            clu, clu_t, clu_total = fit(Xd, K, iters, means)
-        loads.append(load1())
-        # wall-clock times of the callbacks: perf_counter offsets from the fit start
-        offset = wall0 - (clu_t.times[0] - (clu_total - (clu_t.times[-1] - clu_t.times[0])))
-        walls = [offset + t for t in clu_t.times]
-        overheads = [(b - a) - busiest_worker_time(stream.data, a, b)
-                     for a, b in zip(walls[:-1], walls[1:], strict=True)]
-        rss = worker_peak_rss(client)
+        for b in names:
+            with get_task_stream(client) as stream, qgmm.set_backend(b):
+                wall0 = time.time()
+                clu, clu_t, clu_total = fit(Xd, K, iters, means)
+            loads.append(load1())
+            # wall-clock times of the callbacks: perf_counter offsets from the fit start
+            offset = wall0 - (clu_t.times[0] - (clu_total - (clu_t.times[-1] - clu_t.times[0])))
+            walls = [offset + t for t in clu_t.times]
+            overheads += [(y - x) - busiest_worker_time(stream.data, x, y)
+                          for x, y in zip(walls[:-1], walls[1:], strict=True)]
+            rss = worker_peak_rss(client)
+            rows.append([f"LocalCluster, {args.workers} worker processes x 1 thread", b,
+                         f"{clu_t.per_iteration():.3f}",
+                         f"{clu_t.per_iteration() / mem[b][1].per_iteration():.2f}",
+                         f"{clu_total:.1f}", f"{np.abs(clu.means_ - ref).max():.1e}",
+                         " / ".join(f"{r:.2f}" for r in rss)])
         del Xd
         tiny_t = tiny_overhead(n, K, block, iters)
-    rows.append([f"LocalCluster, {args.workers} worker processes x 1 thread",
-                 f"{clu_t.per_iteration():.3f}",
-                 f"{clu_t.per_iteration() / mem_t.per_iteration():.2f}", f"{clu_total:.1f}",
-                 f"{np.abs(clu.means_ - mem.means_).max():.1e}",
-                 " / ".join(f"{r:.2f}" for r in rss)])
     n_blocks = len(block_sizes(n, block))
     text = [f"### {fmt_n(n)} poses, K = {K}, {n_blocks} blocks of {fmt_n(block)} rows, "
             f"{iters} iterations (tol = 0), same means_init", "",
-            markdown_table(["run", "s / iteration", "ratio to in memory", "whole fit (s)",
-                            "max |means - in-memory means|", "peak RSS (GiB)"], rows),
+            markdown_table(["run", "backend", "s / iteration",
+                            "ratio to in memory (same backend)", "whole fit (s)",
+                            f"max abs diff of means to in-memory {names[0]}",
+                            "peak RSS (GiB)"], rows),
             f"Scheduler overhead per iteration (LocalCluster, {n_blocks} blocks, "
             f"{2 * n_blocks + 2} tasks and 3 graph submissions per iteration): "
             f"(a) {tiny_t.per_iteration():.3f} s with blocks 1000x smaller (numpy backend: "
@@ -270,8 +283,8 @@ def part_store(args) -> str:
     first = stamps.times[0] - t0
     per_iter = stamps.per_iteration()
     rows = [[fmt_n(n), f"{len(block_sizes(n, block))} x {fmt_n(block)}", f"{size:.2f}",
-             "(reused)" if reuse else f"{gen:.0f}", f"{first:.0f}", f"{per_iter:.0f}",
-             f"{total:.0f}",
+             "(reused)" if reuse else f"{gen:.1f}", f"{first:.1f}", f"{per_iter:.2f}",
+             f"{total:.1f}",
              " / ".join(f"{r:.2f}" for r in rss), f"{peak_rss_bytes() / 2**30:.2f}"]]
     return "\n".join([
         f"### {fmt_n(n)} poses from an NPZ folder on disk, K = {K}, {args.workers} worker "
@@ -343,14 +356,15 @@ def main() -> None:
     if len(sys.argv) == 5 and sys.argv[1] == "--malloc-child":
         malloc_child(*map(int, sys.argv[2:]))
         return
-    parser = base_parser(__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=10_000_000, help="poses for part 1 (0: skip)")
+    parser = base_parser(__doc__.splitlines()[0], backends=True)
+    parser.add_argument("--n", type=int, default=4_000_000, help="poses for part 1 (0: skip)")
     parser.add_argument("--k", type=int, default=16)
     parser.add_argument("--block", type=int, default=500_000, help="rows per block (part 1)")
     parser.add_argument("--iters", type=int, default=4, help="EM iterations (part 1)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--store-n", type=int, default=0, help="poses for part 2 (0: skip)")
-    parser.add_argument("--store-block", type=int, default=1_000_000, help="rows per file")
+    parser.add_argument("--store-n", type=int, default=2_000_000,
+                        help="poses for part 2 (0: skip)")
+    parser.add_argument("--store-block", type=int, default=500_000, help="rows per file")
     parser.add_argument("--store-iters", type=int, default=2)
     parser.add_argument("--tmp", default=None, help="where part 2 writes its store")
     parser.add_argument("--keep-store", action="store_true")
@@ -366,13 +380,14 @@ def main() -> None:
     if args.quick:
         args.n, args.k, args.block, args.iters = 40_000, 4, 10_000, 3
         args.store_n, args.store_block = 20_000, 5_000
+    names = backends(args)
     out = [environment_report("EM on Dask")]
     if not args.no_malloc:
         out.append(part_malloc(args))
     if args.overhead_only:
         out.append(overhead_only(args))
     elif args.n:
-        out.append(part_memory_vs_cluster(args))
+        out.append(part_memory_vs_cluster(args, names))
     if args.store_n:
         out.append(part_store(args))
     emit("\n".join(out), args.out)

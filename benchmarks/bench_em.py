@@ -1,109 +1,378 @@
-"""EM time per iteration: QGMM on pose data vs scikit-learn on 6-D Euclidean data.
+"""EM: qgmm on both backends against scikit-learn and gmr, the size sweep, the kernels' passes.
 
-QGMM fits ``Space(position=3, orientation="quaternion")`` (7 ambient columns,
-tangent dim 6); scikit-learn's ``GaussianMixture(covariance_type="full")`` fits
-the same samples flattened to 6-D (position + rotation vector), with the same
-N, K, ``tol=0``, ``n_init=1`` and the same starting partition (the nearest of K
-random samples): QGMM gets it as ``init_labels``, scikit-learn as the weights,
-means and precisions of that partition.
+Sections (``--only`` picks some; all but ``trees`` run by default):
 
-Time per iteration (both libraries, same method): ``(T(max_iter=n) - T(max_iter=1))
-/ (n_iter_(n) - n_iter_(1))``, where T is the wall time of a whole ``fit``. The
-difference cancels everything that is paid once per fit (validation, copying,
-initialisation, scikit-learn's final E-step, QGMM's final scoring pass), so only
-EM iterations remain. With ``tol=0`` neither library stops early; ``n_iter_`` is
-checked. For QGMM the median time between consecutive ``fit`` callbacks is also
-shown as a cross-check.
+- ``peers``: seconds per EM iteration of ``Space(position=3, orientation="quaternion")``
+  on pose data, one column per qgmm backend, against scikit-learn's
+  ``GaussianMixture(covariance_type="full")`` and gmr's ``GMM.from_samples`` on the
+  same samples flattened to 6-D (position + rotation vector), all from the same start
+  (one hard partition: ``init_labels`` for qgmm, its weights/means/covariances for the
+  peers), ``tol=0``. Per iteration = ``(T(max_iter=n) - T(max_iter=1)) / (n_iter(n) -
+  n_iter(1))`` of whole fits, median of the repetitions: what a fit pays once cancels.
+- ``euclidean``: ``Space(x=6)`` against scikit-learn on the identical 6-D array from the
+  same start: seconds per iteration and the two fitted log-likelihoods (EM is
+  deterministic, so they must agree to rounding).
+- ``passes``: one E-step pass (responsibilities, log-likelihood, moments) and one
+  covariance pass of the in-memory engine at fixed parameters, per backend.
+- ``scaling``: a whole fit (k-means++ start, ``max_iter`` iterations) in a fresh process
+  per N and backend: fit time, seconds per iteration, peak RSS; then the fitted
+  log-likelihood for several ``chunk_size`` values (must agree to 1e-10) and a refit
+  with the same ``random_state`` (must be bit-identical).
+- ``compile``: ``kernels.warm_up()`` in a fresh process with an empty numba cache, then
+  in the next process (cached load).
+- ``crossover``: a whole small-fit process (K = 8) per backend and N, where loading
+  the kernels starts to pay (``qgmm.kernels.SMALL_WORK``).
+- ``trees`` (``--tree NAME=DIR``, repeated): the ``peers`` fit of several source trees
+  in child processes that take turns, so that a drifting machine hits all alike.
 
-    python benchmarks/bench_em.py                 # full grid (long: ~15-30 min)
-    python benchmarks/bench_em.py --quick         # seconds
-    python benchmarks/bench_em.py --n 1000000 --k 16 --out benchmarks/results/em.md
+    python benchmarks/bench_em.py --out benchmarks/results/em.md
+    python benchmarks/bench_em.py --only peers --n 1e6 --k 16 --backend numba
+    python benchmarks/bench_em.py --only trees --tree before=/tmp/before --tree after=.
+    python -m cProfile -s cumtime benchmarks/bench_em.py --only peers --n 1e6 --backend numpy
 """
 
 from __future__ import annotations
 
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
 import warnings
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 from common import (
-    apply_thread_limit,
+    REPO,
     base_parser,
-    emit,
-    environment_report,
     euclidean_params_from_labels,
     flatten_poses,
     fmt_n,
     fmt_time,
     hard_labels,
-    load_average,
-    machine_rates,
+    load1,
     make_pose_data,
     markdown_table,
+    median_time,
+    on_backends,
+    peak_rss_bytes,
     per_iteration,
     qgmm_fit,
+    ratio,
+    reset_peak_rss,
+    run_sections,
     sklearn_fit,
 )
 
-from qgmm import Space
+import qgmm
+from qgmm import QGMM, Space
 
-SPACE = Space(position=3, orientation="quaternion")
+POSE = Space(position=3, orientation="quaternion")
+SECTIONS = ("peers", "euclidean", "passes", "scaling", "compile", "crossover", "trees")
+
+
+@contextmanager
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # ConvergenceWarning: tol=0 on purpose
+        yield
+
+
+def gmr_fit(E, init, K, n):
+    """gmr's EM from the given start ``(weights, means, covariances)``, ``n`` iterations
+    (``R_diff=0``: it never stops early). Returns ``(seconds, n, None, model)``."""
+    from gmr import GMM
+
+    w, mu, covs = init
+    model = GMM(K, priors=w.copy(), means=mu.copy(), covariances=covs.copy(), random_state=0)
+    t0 = time.perf_counter()
+    model.from_samples(E, R_diff=0.0, n_iter=n)
+    return time.perf_counter() - t0, n, None, model
+
+
+def start(N: int, K: int):
+    X = make_pose_data(N, seed=1)
+    E = flatten_poses(X)
+    labels = hard_labels(E, K, seed=2)
+    w, mu, covs = euclidean_params_from_labels(E, labels, K)
+    return X, E, labels, (w, mu, covs)
+
+
+def em_timings(args, names, space: Space, X, E, labels, init, reps: int, with_gmr: bool):
+    """Per-iteration timings of qgmm (``{backend: PerIteration}``) on ``X`` and of
+    scikit-learn (and gmr, or None) on ``E``, all from the partition ``labels``."""
+    w, mu, covs = init
+    K = len(w)
+    with _quiet():
+        ours = on_backends(names, lambda: per_iteration(
+            lambda n: qgmm_fit(space, X, labels, K, n), args.iters, reps))
+        sk = per_iteration(lambda n: sklearn_fit(E, (w, mu, np.linalg.inv(covs)), K, n),
+                           args.iters, reps)
+        gm = per_iteration(lambda n: gmr_fit(E, init, K, n), args.iters, reps) \
+            if with_gmr else None
+    return ours, sk, gm
+
+
+# ------------------------------------------------------------------ sections
+def _peer_cell(args, names, N: int, K: int) -> list[object]:
+    X, E, labels, init = start(N, K)
+    reps = args.repeats_for(N * K)
+    ours, sk, gm = em_timings(args, names, POSE, X, E, labels, init, reps,
+                              N * K <= args.gmr_max)
+    return [fmt_n(N), K, *(fmt_time(ours[b].median) for b in names),
+            fmt_time(sk.median), fmt_time(gm.median) if gm else "not run",
+            *(ratio(ours[b].median, sk.median) for b in names),
+            *(ratio(ours[b].median, gm.median) if gm else "" for b in names),
+            reps, f"{max(o.load for o in ours.values()):.1f}"]
+
+
+def section_peers(args, names) -> str:
+    rows = []
+    for N, K in args.cells:
+        rows.append(_peer_cell(args, names, N, K))
+        print(rows[-1], file=sys.stderr, flush=True)
+    headers = ["N", "K", *(f"qgmm {b}" for b in names), "scikit-learn (6-D)", "gmr (6-D)",
+               *(f"{b} / sklearn" for b in names), *(f"{b} / gmr" for b in names), "reps",
+               "load"]
+    return (f"### EM seconds per iteration, pose data (qgmm) vs 6-D (peers), same start, "
+            f"n = {args.iters}\n\n" + markdown_table(headers, rows))
+
+
+def section_euclidean(args, names) -> str:
+    space = Space(x=6)
+    rows = []
+    N, K = args.euclid
+    _, E, labels, init = start(N, K)
+    ours, sk, _ = em_timings(args, names, space, E, E, labels, init, args.repeats_for(N * K),
+                             False)
+    ll_s = sk.model.score(E)
+    for b in names:
+        ll = ours[b].model.score(E)
+        rows.append([fmt_n(N), K, b, fmt_time(ours[b].median), fmt_time(sk.median),
+                     ratio(ours[b].median, sk.median), f"{ll:.10f}", f"{ll_s:.10f}",
+                     f"{abs(ll - ll_s) / abs(ll_s):.1e}", f"{ours[b].load:.1f}"])
+    return ("### Euclidean only: `Space(x=6)` vs scikit-learn on the identical array\n\n"
+            + markdown_table(["N", "K", "backend", "qgmm / iter", "sklearn / iter",
+                              "qgmm / sklearn", "log-lik qgmm", "log-lik sklearn",
+                              "rel. diff", "load"], rows))
+
+
+def section_passes(args, names) -> str:
+    from qgmm import _em
+    from qgmm._array_pass import ArrayPass
+
+    N, K = args.pass_n, 16
+    X = make_pose_data(N, seed=1)
+    with _quiet():
+        model = QGMM(POSE, K, max_iter=3, random_state=0).fit(X[:20_000])
+    params = (model.weights_, model.means_, model.covariances_)
+    source = _em.Posterior(_em.estep_at(POSE, params, "full"))
+    reps = args.repeats or 5
+    result = {}
+    for b in names:
+        data = ArrayPass(POSE, X, np.ones(N), model.chunk_size, backend=b)
+        _, kept = data.first(source, True)
+        first = median_time(lambda d=data: d.first(source, True), reps)
+        second = median_time(lambda d=data, k=kept: d.second(source, model.means_, "full", k),
+                             reps)
+        result[b] = (first, second)
+    rows = []
+    for i, what in enumerate(("pass 1: E-step, log-likelihood, moments",
+                              "pass 2: covariances (kept responsibilities)")):
+        times = [result[b][i].median for b in names]
+        rows.append([what, *map(fmt_time, times),
+                     ratio(times[-1], times[0]) if len(names) > 1 else "",
+                     f"{max(result[b][i].load for b in names):.1f}"])
+    return (f"### One pass of the in-memory engine, N = {fmt_n(N)}, K = {K}, median of {reps}"
+            "\n\n" + markdown_table(["pass", *names, " / ".join(reversed(names)), "load"],
+                                    rows))
+
+
+def scaling_child(N: int, K: int, iters: int, backend: str) -> None:
+    """Runs in a fresh process: print one JSON line for one (N, backend)."""
+    X = make_pose_data(N, seed=5)
+    if backend == "numba":
+        qgmm.kernels.warm_up()
+    before = peak_rss_bytes()
+    reset_peak_rss()
+    stamps: list[float] = []
+    model = QGMM(POSE, K, max_iter=iters, tol=0.0, random_state=0)
+    with _quiet(), qgmm.set_backend(backend):
+        t0 = time.perf_counter()
+        model.fit(X, callback=lambda p: stamps.append(time.perf_counter()))
+        fit = time.perf_counter() - t0
+    print(json.dumps({"fit": fit, "iter": float(np.median(np.diff(stamps))),
+                      "peak": max(before, peak_rss_bytes()), "data": X.nbytes,
+                      "load": load1()}))
+
+
+def section_scaling(args, names) -> str:
+    rows = []
+    for n in args.scale_n:
+        for b in names:
+            cmd = [sys.executable, __file__, "--scaling-child", str(n), str(args.k[0]),
+                   str(args.scale_iters), b]
+            r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True)
+                           .stdout.splitlines()[-1])
+            rows.append([fmt_n(n), b, fmt_time(r["fit"]), fmt_time(r["iter"]),
+                         f"{r['iter'] / n * 1e9:.0f}", f"{r['data'] / 2**30:.2f} GiB",
+                         f"{r['peak'] / 2**30:.2f} GiB", f"{r['load']:.1f}"])
+            print(rows[-1], file=sys.stderr, flush=True)
+    table = markdown_table(["N", "backend", "whole fit", "per iteration", "ns / sample / iter",
+                            "data", "peak RSS", "load"], rows)
+    # chunk-size invariance and determinism, in this process
+    N, K = args.check_n, args.k[0]
+    X = make_pose_data(N, seed=6)
+    default = QGMM(POSE, K).chunk_size
+    sizes = list(dict.fromkeys([default, 32_768, 1000, 4099, N]))
+    with _quiet():
+        fits = [QGMM(POSE, K, max_iter=3, tol=0.0, random_state=0, chunk_size=c).fit(X)
+                for c in sizes]
+        again = QGMM(POSE, K, max_iter=3, tol=0.0, random_state=0, chunk_size=default).fit(X)
+    ref = fits[0].lower_bound_
+    worst = max(abs(m.lower_bound_ - ref) / abs(ref) for m in fits)
+    same = all(np.array_equal(getattr(again, a), getattr(fits[0], a))
+               for a in ("weights_", "means_", "covariances_"))
+    return (f"### Whole fits in a fresh process, K = {K}, k-means++ start, "
+            f"{args.scale_iters} iterations\n\n" + table
+            + f"\nchunk_size {sizes} at N = {fmt_n(N)}: largest relative difference of the "
+            f"log-likelihood {worst:.1e} ({'within' if worst <= 1e-10 else '**outside**'} "
+            f"1e-10); refit with the same random_state "
+            f"{'bit-identical' if same else '**differs**'}.\n")
+
+
+def section_compile(args, names) -> str:
+    if "numba" not in names:
+        return ""
+    code = ("import time; t0 = time.perf_counter(); from qgmm import kernels; "
+            "kernels.warm_up(); print(time.perf_counter() - t0)")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        env["NUMBA_CACHE_DIR"] = cache
+        for _ in range(2):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True)
+            times.append(float(out.stdout.split()[-1]))
+    return ("### numba kernels: `kernels.warm_up()` in a fresh process\n\n" + markdown_table(
+        ["empty cache (compile)", "next process (cached load, numba import included)",
+         "load"], [[fmt_time(times[0]), fmt_time(times[1]), f"{load1():.1f}"]]))
+
+
+_SMALL_FIT = """
+import sys, time, warnings
+t0 = time.perf_counter()
+import numpy as np
+import qgmm
+from qgmm import QGMM, Space, quaternion as Q
+n = int(sys.argv[1])
+rng = np.random.default_rng(0)
+centres = rng.normal(size=(8, 3))
+X = np.column_stack([centres[rng.integers(0, 8, n)] + 0.1 * rng.normal(size=(n, 3)),
+                     Q.random(n, rng)])
+warnings.simplefilter("ignore")
+with qgmm.set_backend(sys.argv[2]):
+    QGMM(Space(position=3, orientation="quaternion"), 8, random_state=0, tol=1e-4,
+         max_iter=100).fit(X)
+print(time.perf_counter() - t0)
+"""
+
+
+def section_crossover(args, names) -> str:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    best: dict = {}
+    for n in args.cross_n:
+        for _ in range(args.repeats or 2):  # backends take turns; the fastest turn is kept
+            for b in names:
+                out = subprocess.run([sys.executable, "-c", _SMALL_FIT, str(n), b], env=env,
+                                     check=True, capture_output=True, text=True)
+                t = float(out.stdout.split()[-1])
+                best[n, b] = min(best.get((n, b), np.inf), t)
+    rows = [[n, 8 * n, *(fmt_time(best[n, b]) for b in names),
+             ratio(best[n, names[-1]], best[n, names[0]]) if len(names) > 1 else ""]
+            for n in args.cross_n]
+    return ("### A whole small-fit process (imports, data, fit with K = 8), fastest of "
+            f"{args.repeats or 2}\n\n" + markdown_table(
+                ["N", "work (N x K)", *names, " / ".join(reversed(names))], rows))
+
+
+def trees_child(N: int, K: int, iters: int, backend: str) -> None:
+    X, _, labels, _ = start(N, K)
+    with _quiet(), qgmm.set_backend(backend):
+        qgmm_fit(POSE, X, labels, K, 2)  # compile or load the kernels
+        _, _, intervals, _ = qgmm_fit(POSE, X, labels, K, iters)
+    print(json.dumps({"seconds": statistics.median(intervals), "qgmm": qgmm.__file__}))
+
+
+def section_trees(args, names) -> str:
+    trees = [t.split("=", 1) for t in args.tree]
+    if not trees:
+        return ""
+    (N, K), = args.cells[-1:]
+    seconds: dict = {}
+    for _ in range(args.rounds):
+        for b in names:
+            for name, path in trees:
+                env = {**os.environ, "PYTHONPATH": str(Path(path).resolve())}
+                out = subprocess.run([sys.executable, __file__, "--trees-child", str(N), str(K),
+                                      str(args.iters), b], capture_output=True, text=True,
+                                     env=env, cwd=Path(__file__).parent, check=True)
+                r = json.loads(out.stdout.splitlines()[-1])
+                seconds.setdefault((name, b), []).append(r["seconds"])
+    first = trees[0][0]
+    rows = []
+    for (name, b), values in seconds.items():
+        per_round = statistics.median(v / p for v, p in zip(values, seconds[first, b],
+                                                            strict=True))
+        rows.append([name, b, " ".join(f"{v * 1e3:.0f}" for v in values),
+                     fmt_time(statistics.median(values)), f"{per_round:.2f}"])
+    return (f"### Source trees in alternation, N = {fmt_n(N)}, K = {K}, {args.rounds} rounds\n\n"
+            + "".join(f"- {name}: {path}\n" for name, path in trees) + "\n"
+            + markdown_table(["tree", "backend", "per round (ms)", "median",
+                              f"ratio to {first} (median of rounds)"], rows))
 
 
 def main() -> None:
-    parser = base_parser(__doc__.splitlines()[0])
-    parser.add_argument("--n", type=float, nargs="+", default=[1e4, 1e5, 1e6])
-    parser.add_argument("--k", type=int, nargs="+", default=[4, 16, 64])
-    parser.add_argument("--iters", type=int, default=5, help="max_iter of the long fit")
-    parser.add_argument("--big-repeats", type=int, default=2,
-                        help="repetitions when N*K >= 3.2e7 (the largest cells)")
+    if len(sys.argv) == 6 and sys.argv[1] in ("--scaling-child", "--trees-child"):
+        child = scaling_child if sys.argv[1] == "--scaling-child" else trees_child
+        child(int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
+        return
+    parser = base_parser(__doc__.splitlines()[0], backends=True, sections=SECTIONS)
+    parser.add_argument("--n", type=float, nargs="+", default=[1e4, 1e5, 1e6],
+                        help="sample counts of the peers grid")
+    parser.add_argument("--k", type=int, nargs="+", default=[16], help="components (grid)")
+    parser.add_argument("--iters", type=int, default=4, help="max_iter of the long fits")
+    parser.add_argument("--gmr-max", type=float, default=2e6,
+                        help="largest N x K on which gmr runs (it is slow)")
+    parser.add_argument("--scale-n", type=float, nargs="+", default=[1e5, 1e6, 1e7])
+    parser.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
+                        help="a directory holding a qgmm package (section trees)")
+    parser.add_argument("--rounds", type=int, default=4, help="rounds of section trees")
     args = parser.parse_args()
+    if args.only == list(SECTIONS):
+        args.only = list(SECTIONS[:-1])  # trees only with --tree
+    args.euclid, args.pass_n, args.check_n = (100_000, 16), 1_000_000, 100_000
+    args.scale_iters, args.cross_n = 3, [1000, 4000, 16000, 64000]
     if args.quick:
-        args.n, args.k, args.iters = [3000], [4], 3
-    repeats = args.repeats or 3
-    apply_thread_limit(args.blas_threads)
-    header = environment_report("EM time per iteration: QGMM (pose) vs scikit-learn (6-D)")
-    print(header, flush=True)
+        args.n, args.k, args.iters, args.scale_n = [3000], [4], 3, [5000]
+        args.euclid, args.pass_n, args.check_n, args.cross_n = (3000, 4), 5000, 3000, [1000]
+        args.rounds = 1
+        args.only = [s for s in args.only if s != "compile"]  # a compile takes 15-60 s
+    if args.tree and "trees" not in args.only:
+        args.only = [*args.only, "trees"]
+    for name, path in (t.split("=", 1) for t in args.tree):
+        if not (Path(path) / "qgmm" / "__init__.py").is_file():
+            parser.error(f"--tree {name}={path}: no qgmm/__init__.py under {path}")
+    args.cells = [(int(n), k) for n in args.n for k in args.k]
+    args.repeats_for = lambda work: args.repeats or (3 if work < 3.2e7 else 2)
+    notes = ("\nRatios < 1: qgmm is faster. Every ratio compares two runs of this process on "
+             "the same data; 'load' is the highest 1-minute load average seen (2 cores).\n")
+    run_sections(args, "EM: qgmm vs scikit-learn and gmr",
+                 {s: globals()[f"section_{s}"] for s in SECTIONS}, notes)
 
-    rows = []
-    for n_float in args.n:
-        N = int(n_float)
-        X = make_pose_data(N, seed=1)
-        E = flatten_poses(X)
-        for K in args.k:
-            reps = repeats if N * K < 3.2e7 else min(repeats, args.big_repeats)
-            labels = hard_labels(E, K, seed=2)
-            w, mu, covs = euclidean_params_from_labels(E, labels, K)
-            init = (w, mu, np.linalg.inv(covs))
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # ConvergenceWarning: tol=0 on purpose
-                q = per_iteration(lambda n, X=X, lab=labels, K=K: qgmm_fit(SPACE, X, lab, K, n),
-                                  args.iters, reps)
-                s = per_iteration(lambda n, E=E, init=init, K=K: sklearn_fit(E, init, K, n),
-                                  args.iters, reps)
-            rows.append([
-                fmt_n(N), K, fmt_time(q.median), fmt_time(q.callback), fmt_time(s.median),
-                f"{q.median / s.median:.2f}", f"{q.iterations}/{s.iterations}", reps,
-                f"{max(q.load, s.load):.1f}",
-                f"{min(q.values) * 1e3:.0f}-{max(q.values) * 1e3:.0f} / "
-                f"{min(s.values) * 1e3:.0f}-{max(s.values) * 1e3:.0f}",
-            ])
-            print(markdown_table(HEADERS, rows[-1:]).splitlines()[-1], flush=True)
-
-    gflops, gbs = machine_rates()
-    table = markdown_table(HEADERS, rows)
-    notes = (
-        "\nper iteration = (T(max_iter=n) - T(max_iter=1)) / (n_iter_(n) - n_iter_(1)), "
-        f"median of the repetitions (one untimed warm-up fit each); n = {args.iters}. "
-        "'QGMM callback' = median time between consecutive fit callbacks (cross-check). "
-        "ratio < 0.5 is the target at N=1e6, K=16. 'load' = highest 1-minute "
-        "load average seen during the cell (2 cores).\n"
-        f"\nMeasured at the end of this run: float64 matmul (2000x2000) {gflops:.0f} GFLOP/s, "
-        f"memory copy {gbs:.1f} GB/s (read + write), load {load_average()}.\n")
-    emit(header + table + notes, args.out)
-
-
-HEADERS = ["N", "K", "QGMM / iter", "QGMM callback", "sklearn / iter", "ratio QGMM/sklearn",
-           "iterations (QGMM/sklearn)", "reps", "load", "range ms (QGMM / sklearn)"]
 
 if __name__ == "__main__":
     main()

@@ -68,7 +68,7 @@ def main() -> None:
     parser.add_argument("--rows", type=float, default=1e6)
     args = parser.parse_args()
     n = 20_000 if args.quick else int(args.rows)
-    repeats = args.repeats or (2 if args.quick else 3)
+    repeats = args.repeats or 2
     apply_thread_limit(args.blas_threads)
     header = environment_report("Pose files and model files: write and load times")
     print(header, flush=True)

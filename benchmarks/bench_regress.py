@@ -1,40 +1,33 @@
-"""Regression speed: QGMM.regress (position -> orientation, K=16) vs gmr's GMM.predict.
+"""Regression: GMR and conditioning against gmr, products of mixtures, task-parameterised GMR.
 
-Models (fitted once, not timed):
+Sections (``--only`` picks some), each timed once per qgmm backend in this process:
 
-- **QGMM pose**: ``Space(position=3, orientation="quaternion")``, K components,
-  fitted by EM on pose data; queries are positions, output the orientation
-  (mean quaternion + 3x3 covariance in the tangent space at the mean).
-- **QGMM Euclidean**: ``Space(p=3, r=3)`` fitted on the same data flattened to
-  6-D (position + rotation vector), regress ``p -> r``: our code path without
-  quaternions.
-- **gmr**: ``gmr.GMM`` with exactly the parameters of the Euclidean model,
-  ``predict([0, 1, 2], P)`` (conditional means only: gmr has no batched
-  covariance). The table checks that both give the same means.
+- ``gmr``: K = 16 models fitted once (not timed) on pose data. ``QGMM.regress``
+  position -> orientation on the pose model (one query; 10^5 queries with and without
+  covariances), and on the Euclidean model ``Space(p=3, r=3)`` fitted to the same data
+  flattened to 6-D against gmr's ``GMM`` holding exactly its parameters:
+  ``GMM.predict`` (means) and ``GMM.condition`` (the conditional mixture of one query)
+  against ``regress(covariance=False)`` and ``QGMM.condition``. The means must agree.
+- ``product``: ``qgmm.product`` of a 16- and an 8-component model (narrow x wide pose
+  components: cubature; wide x wide: Gauss-Hermite; Euclidean: closed form), against
+  ``gaussian.precision_cholesky`` of the 128 pair covariances.
+- ``tp``: ``TaskParameterizedQGMM`` (P = 2 frames, K = 10): the fit of 200
+  demonstrations x 200 steps against one ``score_samples`` of its samples, and a
+  reproduction of 200 steps against one ``regress`` of the same steps.
 
-Measured: ``M`` batched queries in one call (median of repetitions after a
-warm-up; covariances are computed unless the model offers
-``regress(..., covariance=False)``, detected by ``TypeError``), and the latency
-of one unbatched query (each call timed by itself, median and 90th percentile
-over many calls after a warm-up). The reference Riemannian GMR (riepybdlib)
-figure quoted in the issue (about 3.1 ms per query) is context only; it is
-not run here.
-
-    python benchmarks/bench_regress.py
-    python benchmarks/bench_regress.py --quick
+    python benchmarks/bench_regress.py --out benchmarks/results/regress.md
+    python benchmarks/bench_regress.py --only gmr --backend numba
 """
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 
 import numpy as np
 from common import (
-    apply_thread_limit,
     base_parser,
-    emit,
-    environment_report,
     flatten_poses,
     fmt_n,
     fmt_time,
@@ -43,114 +36,166 @@ from common import (
     make_pose_data,
     markdown_table,
     median_time,
+    on_backends,
+    ratio,
+    run_sections,
 )
-from gmr import GMM
 
-from qgmm import QGMM, Space
+from qgmm import QGMM, Space, gaussian, product
+from qgmm import quaternion as Q
 
 POSE = Space(position=3, orientation="quaternion")
-EUCLID = Space(p=3, r=3)
-HEADERS = ["model", "what", "time", "per query", "target", "met", "reps", "load"]
+SECTIONS = ("gmr", "product", "tp")
 
 
-def regress_means_only(model, inputs, output):
-    """``regress(..., covariance=False)`` if the model has that option, else ``None``."""
-    try:
-        return model.regress(inputs, output, covariance=False)
-    except TypeError:
-        return None
+def section_gmr(args, names) -> str:
+    from gmr import GMM
 
-
-def main() -> None:
-    parser = base_parser(__doc__.splitlines()[0])
-    parser.add_argument("--k", type=int, default=16)
-    parser.add_argument("--queries", type=int, default=100_000)
-    parser.add_argument("--calls", type=int, default=2000, help="single queries timed")
-    parser.add_argument("--train", type=int, default=50_000, help="samples to fit the models")
-    parser.add_argument("--fit-iter", type=int, default=30, help="max_iter of the model fits")
-    args = parser.parse_args()
-    if args.quick:
-        args.queries, args.calls, args.train, args.fit_iter = 2000, 100, 3000, 5
-    repeats = args.repeats or 5
-    K, M = args.k, args.queries
-    apply_thread_limit(args.blas_threads)
-    header = environment_report(f"Regression: position -> orientation, K={K}")
-    print(header, flush=True)
-
+    K, M = 16, args.queries
     X = make_pose_data(args.train, seed=3)
     E = flatten_poses(X)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        pose = QGMM(POSE, K, max_iter=args.fit_iter, random_state=0).fit(X)
-        euclid = QGMM(EUCLID, K, max_iter=args.fit_iter, random_state=0).fit(E)
+        pose = QGMM(POSE, K, max_iter=30, random_state=0).fit(X)
+        euclid = QGMM(Space(p=3, r=3), K, max_iter=30, random_state=0).fit(E)
     ref = GMM(K, priors=euclid.weights_, means=euclid.means_, covariances=euclid.covariances_)
     P = make_pose_data(M, seed=4)[:, :3]
-    p1 = P[0]
-    idx = np.array([0, 1, 2])
+    p1, idx = P[0], np.array([0, 1, 2])
+    reps, calls = args.repeats or 5, args.calls
 
+    def one(fn):
+        return lambda: latency(fn, calls)[0]
+
+    def batch(fn):
+        return lambda: median_time(fn, reps).median
+
+    cases = [  # what, qgmm call, gmr peer (or None)
+        ("pose: one query, mean + covariance", one(
+            lambda: pose.regress({"position": p1}, "orientation")), None),
+        (f"pose: {fmt_n(M)} queries, mean + covariance", batch(
+            lambda: pose.regress({"position": P}, "orientation")), None),
+        (f"pose: {fmt_n(M)} queries, means only", batch(
+            lambda: pose.regress({"position": P}, "orientation", covariance=False)), None),
+        ("6-D: one query, means only vs gmr predict", one(
+            lambda: euclid.regress({"p": p1}, "r", covariance=False)),
+         one(lambda: ref.predict(idx, p1[None]))),
+        (f"6-D: {fmt_n(M)} queries, means only vs gmr predict", batch(
+            lambda: euclid.regress({"p": P}, "r", covariance=False)),
+         batch(lambda: ref.predict(idx, P))),
+        ("6-D: one query, conditional mixture vs gmr condition", one(
+            lambda: euclid.condition({"p": p1}, "r")), one(lambda: ref.condition(idx, p1))),
+        ("pose: one query, conditional mixture", one(
+            lambda: pose.condition({"position": p1}, "orientation")), None),
+    ]
     rows = []
+    for what, ours, peer in cases:
+        t = on_backends(names, ours)
+        g = peer() if peer else float("nan")
+        rows.append([what, *(fmt_time(t[b]) for b in names), fmt_time(g),
+                     *(ratio(t[b], g) if peer else "" for b in names), f"{load1():.1f}"])
+        print(rows[-1], file=sys.stderr, flush=True)
+    agree = np.abs(euclid.regress({"p": P[:2000]}, "r").mean - ref.predict(idx, P[:2000])).max()
+    return (f"### GMR, K = {K}, position -> orientation (models fitted on {fmt_n(args.train)} "
+            "samples)\n\n" + markdown_table(
+                ["what", *(f"qgmm {b}" for b in names), "gmr",
+                 *(f"{b} / gmr" for b in names), "load"], rows)
+            + f"\nqgmm's 6-D means and gmr's agree to {agree:.1e} (max abs, 2000 queries). One "
+            f"query: median of {calls} calls; batches: median of {reps}.\n")
 
-    def row(model, what, seconds, per, target, reps, load, met=None):
-        rows.append([model, what, fmt_time(seconds), fmt_time(per), target,
-                     "" if met is None else ("yes" if met else "**no**"), reps, f"{load:.1f}"])
-        print(markdown_table(HEADERS, rows[-1:]).splitlines()[-1], flush=True)
 
-    # first call on a fresh model builds and caches the conditioner
-    t0 = time.perf_counter()
-    pose.regress({"position": p1}, "orientation")
-    row("QGMM pose", "first query (builds the conditioner)", time.perf_counter() - t0,
-        time.perf_counter() - t0, "", 1, load1())
+def _pose_model(K: int, angle_sd_deg: float, pos_sd: float, seed: int) -> QGMM:
+    rng = np.random.default_rng(seed)
+    sd = np.r_[[pos_sd] * 3, [np.radians(angle_sd_deg)] * 3]
+    covs = []
+    for _ in range(K):
+        A = rng.normal(size=(6, 6))
+        S = A @ A.T / 6 + np.eye(6)
+        d = np.sqrt(np.diag(S))
+        covs.append(S / np.outer(d, d) * np.outer(sd, sd))
+    means = np.column_stack([rng.normal(scale=0.3, size=(K, 3)), Q.random(K, rng)])
+    return QGMM.from_parameters(POSE, rng.dirichlet(np.ones(K)), means, np.array(covs))
 
-    t = median_time(lambda: pose.regress({"position": P}, "orientation"), repeats)
-    row("QGMM pose", f"{fmt_n(M)} batched, mean + covariance", t.median, t.median / M,
-        "< 0.3 s" if M == 100_000 else "", repeats, t.load,
-        t.median < 0.3 if M == 100_000 else None)
-    if regress_means_only(pose, {"position": P[:10]}, "orientation") is None:
-        rows.append(["QGMM pose", f"{fmt_n(M)} batched, means only", "n/a", "n/a",
-                     "< 0.15 s" if M == 100_000 else "",
-                     "**no**: regress has no covariance=False option", "", ""])
-    else:
-        t = median_time(lambda: regress_means_only(pose, {"position": P}, "orientation"),
-                        repeats)
-        row("QGMM pose", f"{fmt_n(M)} batched, means only (covariance=False)", t.median,
-            t.median / M, "< 0.15 s" if M == 100_000 else "", repeats, t.load,
-            t.median < 0.15 if M == 100_000 else None)
-    med, p90, load = latency(lambda: pose.regress({"position": p1}, "orientation"), args.calls)
-    row("QGMM pose", f"one query (median; p90 {fmt_time(p90)})", med, med, "< 0.2 ms",
-        args.calls, load, med < 2e-4)
-    if regress_means_only(pose, {"position": p1}, "orientation") is not None:
-        med, p90, load = latency(
-            lambda: regress_means_only(pose, {"position": p1}, "orientation"), args.calls)
-        row("QGMM pose", f"one query, means only (median; p90 {fmt_time(p90)})", med, med, "",
-            args.calls, load)
 
-    t = median_time(lambda: euclid.regress({"p": P}, "r"), repeats)
-    row("QGMM Euclidean", f"{fmt_n(M)} batched, mean + covariance", t.median, t.median / M, "",
-        repeats, t.load)
-    med, p90, load = latency(lambda: euclid.regress({"p": p1}, "r"), args.calls)
-    row("QGMM Euclidean", f"one query (median; p90 {fmt_time(p90)})", med, med, "",
-        args.calls, load)
+def _euclidean_model(K: int, seed: int) -> QGMM:
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(K, 6, 6))
+    covs = A @ A.transpose(0, 2, 1) / 6 + 0.1 * np.eye(6)
+    return QGMM.from_parameters(Space(x=6), rng.dirichlet(np.ones(K)), rng.normal(size=(K, 6)),
+                                covs)
 
-    t = median_time(lambda: ref.predict(idx, P), repeats)
-    row("gmr GMM.predict", f"{fmt_n(M)} batched, means only", t.median, t.median / M, "", repeats,
-        t.load)
-    one = p1[None]
-    med, p90, load = latency(lambda: ref.predict(idx, one), args.calls)
-    row("gmr GMM.predict", f"one query (median; p90 {fmt_time(p90)})", med, med, "",
-        args.calls, load)
-    med, p90, load = latency(lambda: ref.condition(idx, p1), max(args.calls // 4, 50))
-    row("gmr GMM.condition", f"one query, conditional mixture (median; p90 {fmt_time(p90)})",
-        med, med, "", max(args.calls // 4, 50), load)
-    rows.append(["riepybdlib (issue, not run here)", "one query", "≈ 3.1 ms", "≈ 3.1 ms", "",
-                 "", "", ""])
-    rows.append(["riepybdlib (issue, not run here)", "1e5 queries", "≈ 5 min", "≈ 3.1 ms", "",
-                 "", "", ""])
 
-    agree = np.max(np.abs(euclid.regress({"p": P[:2000]}, "r").mean - ref.predict(idx, P[:2000])))
-    notes = (f"\nSanity check: QGMM Euclidean and gmr means agree to {agree:.1e} (max abs) on "
-             f"2000 queries. Models fitted on {args.train} samples (max_iter={args.fit_iter}). "
-             "'load' = 1-minute load average at the end of the measurement (2 cores).\n")
-    emit(header + markdown_table(HEADERS, rows) + notes, args.out)
+def section_product(args, names) -> str:
+    reps = args.repeats or (3 if args.quick else 20)
+    cases = [("pose, reach 20° x grasp 5°", _pose_model(16, 20, 0.15, 1),
+              _pose_model(8, 5, 0.01, 2)),
+             ("pose, 40° x 40°", _pose_model(16, 40, 0.15, 1), _pose_model(8, 40, 0.15, 2)),
+             ("Euclidean (6-D)", _euclidean_model(16, 1), _euclidean_model(8, 2))]
+    rows = []
+    for what, a, b in cases:
+        covs = np.asarray(product(a, b)[0].covariances_)
+        t = on_backends(names, lambda a=a, b=b: median_time(lambda: product(a, b), reps).median)
+        peer = median_time(lambda c=covs: gaussian.precision_cholesky(c, "full"), reps).median
+        rows.append([what, *(fmt_time(t[n]) for n in names), fmt_time(peer),
+                     *(ratio(t[n], peer) for n in names), f"{load1():.1f}"])
+    return ("### `product` of 16 x 8 components, median of "
+            f"{reps}; peer: `precision_cholesky` of the 128 pair covariances\n\n"
+            + markdown_table(["case", *names, "peer", *(f"{n} / peer" for n in names),
+                              "load"], rows))
+
+
+def section_tp(args, names) -> str:
+    from qgmm.experiments import task_frames as tf
+    from qgmm.tp import TaskParameterizedQGMM
+
+    n_demos, steps = (20, 50) if args.quick else (200, 200)
+    reps = args.repeats or (2 if args.quick else 5)
+    demos = tf.make_demonstrations(n_demos, np.random.default_rng(0), steps=steps)
+    rng = np.random.default_rng(1)
+    sp, sq = tf.start_poses(1, rng)
+    op, oq = tf.object_poses(1, rng, "yaw beyond")
+    fp, fq = np.stack([sp[0], op[0]]), np.stack([sq[0], oq[0]])
+    times = np.linspace(0.0, tf.DURATION, 200)
+
+    def measure():
+        tp = TaskParameterizedQGMM(10, tf.FRAMES)
+        tp.fit(demos)  # warm-up (kernels, caches)
+        t0 = time.perf_counter()
+        tp.fit(demos)
+        fit = time.perf_counter() - t0
+        samples, _ = tp.samples(demos)
+        score = median_time(lambda: tp.model_.score_samples(samples), reps).median
+        rep = median_time(lambda: tp.reproduce(fp, fq, times), 20 * reps, warmup=5).median
+        peer = median_time(lambda: tp.model_.regress({"time": times[:, None]},
+                                                     ["position_0", "orientation_0"]),
+                           20 * reps, warmup=5).median
+        return fit, score, rep, peer
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t = on_backends(names, measure)
+    rows = [[f"fit {n_demos} demos x {steps} steps", *(fmt_time(t[n][0]) for n in names),
+             "score_samples of its samples", *(fmt_time(t[n][1]) for n in names),
+             *(ratio(t[n][0], t[n][1]) for n in names)],
+            ["reproduce 200 steps", *(fmt_time(t[n][2]) for n in names),
+             "regress of one frame, 200 steps", *(fmt_time(t[n][3]) for n in names),
+             *(ratio(t[n][2], t[n][3]) for n in names)]]
+    return (f"### Task-parameterised QGMM, P = 2, K = 10 (load {load1():.1f})\n\n"
+            + markdown_table(["what", *names, "peer", *(f"peer {n}" for n in names),
+                              *(f"{n} / peer" for n in names)], rows))
+
+
+def main() -> None:
+    parser = base_parser(__doc__.splitlines()[0], backends=True, sections=SECTIONS)
+    parser.add_argument("--queries", type=int, default=100_000)
+    parser.add_argument("--calls", type=int, default=2000, help="single queries timed")
+    parser.add_argument("--train", type=int, default=50_000, help="samples to fit the models")
+    args = parser.parse_args()
+    if args.quick:
+        args.queries, args.calls, args.train = 2000, 100, 3000
+    notes = ("\nRatios < 1: qgmm is faster than the peer measured in the same process. "
+             "'load' = 1-minute load average after the row (2 cores).\n")
+    run_sections(args, "Regression: GMR vs gmr, products, task-parameterised GMR",
+                 {s: globals()[f"section_{s}"] for s in SECTIONS}, notes)
 
 
 if __name__ == "__main__":

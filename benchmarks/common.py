@@ -1,10 +1,12 @@
-"""Shared helpers for the benchmark scripts: machine report, timer, data, tables.
+"""Shared helpers for the benchmark scripts: machine report, backends, timers, data, tables.
 
 Every script prints (and with ``--out`` writes) a Markdown document made of a
 header from :func:`environment_report` (machine, library versions, BLAS
 threads and kernel as threadpoolctl sees them, the OpenBLAS environment
 variables, the git commit and the load average) and one or more tables from
-:func:`markdown_table`.
+:func:`markdown_table`. Scripts that time qgmm on both compute backends take
+``--backend numpy numba`` (:func:`base_parser`) and run each measurement once
+per backend in the same process (:func:`backends`, :func:`on_backends`).
 
 Timings use ``time.perf_counter``; :func:`median_time` runs warm-up calls
 first and reports the median of the repetitions. The machine has 2 cores
@@ -79,8 +81,8 @@ def git_commit() -> str:
     """Short commit hash of the work tree, with a note if the core has local edits.
 
     If ``qgmm`` is imported from somewhere else (e.g. ``PYTHONPATH`` pointing at a
-    ``git archive`` of an older commit, for a "before" run), that path is reported,
-    with the commit named by the environment variable ``QGMM_BENCH_COMMIT``.
+    ``git archive`` of another commit), that path is reported, with the commit named by
+    the environment variable ``QGMM_BENCH_COMMIT``.
     """
     import qgmm
 
@@ -119,7 +121,8 @@ def load1() -> float:
 
 def _versions() -> list[tuple[str, str]]:
     out = [("python", platform.python_version())]
-    for name in ("numpy", "scipy", "sklearn", "gmr", "qgmm", "threadpoolctl"):
+    for name in ("numpy", "numba", "scipy", "sklearn", "gmr", "yourdfpy", "qgmm",
+                 "threadpoolctl"):
         try:
             module = __import__(name)
             out.append((name, getattr(module, "__version__", "?")))
@@ -186,7 +189,11 @@ def emit(text: str, out: str | None) -> None:
         print(f"[written to {out}]", file=sys.stderr)
 
 
-def base_parser(description: str) -> argparse.ArgumentParser:
+def base_parser(description: str, backends: bool = False,
+                sections: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """``--quick``, ``--out``, ``--repeats``, ``--blas-threads``; with ``backends``,
+    ``--backend`` (qgmm's compute backends to time, each in this process; default both);
+    with ``sections``, ``--only`` (some of them; default all)."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--quick", action="store_true",
                         help="tiny sizes (runs in well under 30 s): checks that the script works")
@@ -195,7 +202,57 @@ def base_parser(description: str) -> argparse.ArgumentParser:
                         help="repetitions per measurement (the median is reported)")
     parser.add_argument("--blas-threads", type=int, default=None,
                         help="limit BLAS/OpenMP threads (threadpoolctl) for the whole run")
+    if backends:
+        parser.add_argument("--backend", nargs="+", choices=["numpy", "numba"],
+                            default=["numpy", "numba"],
+                            help="qgmm backends to time, one column each (default: both)")
+    if sections:
+        parser.add_argument("--only", nargs="+", choices=sections, default=list(sections),
+                            help="run only these sections")
     return parser
+
+
+def run_sections(args: argparse.Namespace, title: str, sections: dict[str, Callable],
+                 notes: str) -> None:
+    """Limit threads, load the backends, run ``sections[name](args, backends)`` for each
+    name in ``args.only`` (each returns Markdown) and emit the document."""
+    apply_thread_limit(args.blas_threads)
+    names = backends(args)
+    header = environment_report(title)
+    print(header, file=sys.stderr, flush=True)
+    parts = [fn(args, names) for name, fn in sections.items() if name in args.only]
+    emit(header + "\n" + "\n".join(p for p in parts if p) + notes, args.out)
+
+
+def backends(args: argparse.Namespace) -> list[str]:
+    """The requested backends that work here (numba only when it imports), numba's kernels
+    compiled or loaded first so that no timing pays for them."""
+    from qgmm import kernels
+
+    chosen = [b for b in args.backend if b == "numpy" or kernels.available()]
+    if not chosen:
+        sys.exit("qgmm: error: numba is not installed; use --backend numpy")
+    if "numba" in chosen:
+        kernels.warm_up()
+    return chosen
+
+
+def on_backends(names: Sequence[str], fn: Callable[[], object]) -> dict[str, object]:
+    """``{backend: fn()}``, ``fn`` called under ``qgmm.set_backend`` of each name in turn."""
+    import qgmm
+
+    out = {}
+    for name in names:
+        with qgmm.set_backend(name):
+            out[name] = fn()
+    return out
+
+
+def ratio(a: float, b: float) -> str:
+    """``a / b`` with 2 significant figures (``'n/a'`` if either is missing)."""
+    if not (np.isfinite(a) and np.isfinite(b)) or b == 0:
+        return "n/a"
+    return f"{a / b:.2g}" if a / b < 10 else f"{a / b:.0f}"
 
 
 _LIMITER = None
@@ -223,11 +280,6 @@ class Timing:
     @property
     def median(self) -> float:
         return statistics.median(self.times)
-
-    @property
-    def spread(self) -> str:
-        """``min-max`` of the repetitions, for the tables."""
-        return f"{min(self.times):.3g}-{max(self.times):.3g}"
 
     @property
     def load(self) -> float:
@@ -358,14 +410,6 @@ def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def current_rss_bytes() -> int:
-    """Current resident set size (VmRSS), bytes."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) * 1024
-    return -1
-
-
 def reset_peak_rss() -> bool:
     """Reset VmHWM to the current RSS (Linux: write 5 to /proc/self/clear_refs)."""
     try:
@@ -442,19 +486,6 @@ def per_iteration(fit: Callable[[int], tuple], n: int, repeats: int) -> PerItera
         loads.append(load1())
     cb_median = float(np.median(intervals)) if intervals else float("nan")
     return PerIteration(float(np.median(values)), values, cb_median, i_n, max(loads), model)
-
-
-def machine_rates(n: int = 2000, mbytes: int = 400, repeats: int = 3) -> tuple[float, float]:
-    """Measured float64 matrix-multiply rate (GFLOP/s, ``n x n`` by ``n x n``) and memory
-    copy bandwidth (GB/s read + write, ``mbytes`` MB array), medians of ``repeats``."""
-    rng = np.random.default_rng(0)
-    A, B = rng.standard_normal((n, n)), rng.standard_normal((n, n))
-    t = median_time(lambda: A @ B, repeats)
-    gflops = 2 * n**3 / t.median / 1e9
-    src = np.ones(mbytes * 1_000_000 // 8)
-    dst = np.empty_like(src)
-    t = median_time(lambda: np.copyto(dst, src), repeats)
-    return gflops, 2 * src.nbytes / t.median / 1e9
 
 
 def fmt_n(n: float) -> str:

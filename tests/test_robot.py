@@ -299,8 +299,9 @@ def test_sample_reachable_progress_and_cancel():
 
 
 def test_sampling_memory_stays_bounded():
-    # Speed (10^6 samples, the speed-up over yourdfpy) is measured in benchmarks/bench_fk.py,
-    # never as a timed unit test; memory beyond the output arrays is checked here (chunked).
+    # Speed (10^6 samples, the speed-up over yourdfpy) is measured in
+    # benchmarks/bench_kinematics.py, never as a timed unit test; memory beyond the output
+    # arrays is checked here (chunked).
     robot = Robot.from_urdf(default_robot(), load_meshes=False)
     n = 300_000
     tracemalloc.start()
@@ -328,23 +329,6 @@ def test_matrix_to_quaternion_conversion_against_scipy():
     assert np.abs(ours - ref).max() < 1e-15
     assert np.all(ours[:, 0] >= 0)
     assert np.allclose(np.linalg.norm(ours, axis=1), 1.0, atol=1e-15)
-
-
-def test_fk_benchmark_script_runs_quick(tmp_path):
-    import os
-    import subprocess
-    import sys
-
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_fk.py"
-    proc = subprocess.run([sys.executable, str(script), "--quick"], capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path,
-                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    rows = [line for line in proc.stdout.splitlines() if line.startswith("| bundled Panda")]
-    assert len(rows) == 1
-    # The script reports a speed-up; its size is measured in benchmarks/, not asserted here.
-    speedup = float(rows[0].split("|")[7].strip().rstrip("x").replace(",", ""))
-    assert speedup > 0, rows[0]
 
 
 def test_single_vector_fast_path_equals_the_batched_path(synthetic):
