@@ -46,7 +46,7 @@ What is computed how:
 
 Speed: with the default ``n_samples=2000`` a call costs about one scoring of
 2000 poses under the reach model plus the product (see
-``benchmarks/bench_grasps.py`` and ``benchmarks/results/grasps.md``), for
+``benchmarks/bench_reach.py`` and ``benchmarks/results/reach.md``), for
 use in a live drag loop. Pass a fixed ``random_state`` there: the same draws
 (common random numbers) then make the estimate move smoothly with the object.
 """

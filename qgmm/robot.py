@@ -6,7 +6,7 @@ parsed (``fixed``, ``revolute``, ``continuous``, ``prismatic``, and ``mimic``
 joints following their leader with ``multiplier * q + offset``). The result
 agrees with yourdfpy's own ``update_cfg`` + ``get_transform`` to rounding (the
 tests check 1e-9 on the bundled arm and on third-party robots) and is orders of
-magnitude faster per sample (see ``benchmarks/results/fk.md``). The chain
+magnitude faster per sample (see ``benchmarks/results/kinematics.md``). The chain
 itself (its steps, the FK loop, Jacobians, tool frames) is :mod:`qgmm.kinematics`;
 the solver is :mod:`qgmm.ik`.
 

@@ -215,7 +215,7 @@ def run(quick: bool = False, out: Path | None = None, seeds: list[int] | None = 
         "(the baselines have no product); 'missed poses': `reachable_grasps` found no "
         "reachable grasp where IK reached some of the sampled grasps.",
         "- Times: one BLAS thread, a machine shared with other jobs (load noted in "
-        "benchmarks/results/grasps.md for the latency figures).",
+        "benchmarks/results/reach.md for the latency figures).",
         *log.lines(),
     ]
     if out is not None:

@@ -48,7 +48,7 @@ call_lock = threading.RLock()
 #: Work (rows x components of one call) below which ``"auto"`` takes the numpy path while
 #: no kernel is loaded in the process: importing numba and loading a layout's kernels from
 #: the disk cache cost more than EM saves on fits this small (a whole process fitting K = 8
-#: breaks even between 8 000 and 16 000 rows: ``benchmarks/bench_kernels.py --only
+#: breaks even between 8 000 and 16 000 rows: ``benchmarks/bench_em.py --only
 #: crossover``, docs/kernels.md).
 SMALL_WORK = 100_000
 
