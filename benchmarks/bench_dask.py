@@ -357,10 +357,10 @@ def main() -> None:
         malloc_child(*map(int, sys.argv[2:]))
         return
     parser = base_parser(__doc__.splitlines()[0], backends=True)
-    parser.add_argument("--n", type=int, default=4_000_000, help="poses for part 1 (0: skip)")
+    parser.add_argument("--n", type=int, default=2_000_000, help="poses for part 1 (0: skip)")
     parser.add_argument("--k", type=int, default=16)
-    parser.add_argument("--block", type=int, default=500_000, help="rows per block (part 1)")
-    parser.add_argument("--iters", type=int, default=4, help="EM iterations (part 1)")
+    parser.add_argument("--block", type=int, default=250_000, help="rows per block (part 1)")
+    parser.add_argument("--iters", type=int, default=3, help="EM iterations (part 1)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--store-n", type=int, default=2_000_000,
                         help="poses for part 2 (0: skip)")

@@ -93,6 +93,15 @@ def gmr_fit(E, init, K, n):
     return time.perf_counter() - t0, n, None, model
 
 
+def child_env(args, path=REPO) -> dict[str, str]:
+    """The environment of a child process: qgmm from ``path``, this run's thread counts."""
+    env = {**os.environ, "PYTHONPATH": str(Path(path).resolve())}
+    if args.threads:
+        env.update({v: str(args.threads) for v in ("NUMBA_NUM_THREADS",
+                                                    "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")})
+    return env
+
+
 def start(N: int, K: int):
     X = make_pose_data(N, seed=1)
     E = flatten_poses(X)
@@ -211,12 +220,12 @@ def scaling_child(N: int, K: int, iters: int, backend: str) -> None:
 
 def section_scaling(args, names) -> str:
     rows = []
-    for n in args.scale_n:
+    for n in map(int, args.scale_n):
         for b in names:
             cmd = [sys.executable, __file__, "--scaling-child", str(n), str(args.k[0]),
                    str(args.scale_iters), b]
-            r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True)
-                           .stdout.splitlines()[-1])
+            r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True,
+                                          env=child_env(args)).stdout.splitlines()[-1])
             rows.append([fmt_n(n), b, fmt_time(r["fit"]), fmt_time(r["iter"]),
                          f"{r['iter'] / n * 1e9:.0f}", f"{r['data'] / 2**30:.2f} GiB",
                          f"{r['peak'] / 2**30:.2f} GiB", f"{r['load']:.1f}"])
@@ -282,7 +291,7 @@ print(time.perf_counter() - t0)
 
 
 def section_crossover(args, names) -> str:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = child_env(args)
     best: dict = {}
     for n in args.cross_n:
         for _ in range(args.repeats or 2):  # backends take turns; the fastest turn is kept
@@ -316,7 +325,7 @@ def section_trees(args, names) -> str:
     for _ in range(args.rounds):
         for b in names:
             for name, path in trees:
-                env = {**os.environ, "PYTHONPATH": str(Path(path).resolve())}
+                env = child_env(args, path)
                 out = subprocess.run([sys.executable, __file__, "--trees-child", str(N), str(K),
                                       str(args.iters), b], capture_output=True, text=True,
                                      env=env, cwd=Path(__file__).parent, check=True)
@@ -351,6 +360,7 @@ def main() -> None:
     parser.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
                         help="a directory holding a qgmm package (section trees)")
     parser.add_argument("--rounds", type=int, default=4, help="rounds of section trees")
+    parser.set_defaults(threads=1)  # one core per library: the steadiest on a shared machine
     args = parser.parse_args()
     if args.only == list(SECTIONS):
         args.only = list(SECTIONS[:-1])  # trees only with --tree
@@ -367,7 +377,7 @@ def main() -> None:
         if not (Path(path) / "qgmm" / "__init__.py").is_file():
             parser.error(f"--tree {name}={path}: no qgmm/__init__.py under {path}")
     args.cells = [(int(n), k) for n in args.n for k in args.k]
-    args.repeats_for = lambda work: args.repeats or (3 if work < 3.2e7 else 2)
+    args.repeats_for = lambda work: args.repeats or (3 if work < 2e6 else 1)
     notes = ("\nRatios < 1: qgmm is faster. Every ratio compares two runs of this process on "
              "the same data; 'load' is the highest 1-minute load average seen (2 cores).\n")
     run_sections(args, "EM: qgmm vs scikit-learn and gmr",

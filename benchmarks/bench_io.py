@@ -1,9 +1,9 @@
 """Files: pose files (CSV, EuRoC-style CSV, TUM, KITTI, NPZ) written and loaded, and model files.
 
-The aim: a 10^6-row CSV or TUM file loads in under 1 s and writes in
-under 3 s. Each figure is the median over ``--repeats`` runs on one data set.
-The machine is shared, so every row also gives a **ratio against a peer run in
-the same process on the same file**:
+``--rows`` rows (default 2 x 10^5; the times grow linearly with the rows). Each
+figure is the median over ``--repeats`` runs on one data set. The machine is
+shared, so every row also gives a **ratio against a peer run in the same
+process on the same file**:
 
 - load peer: ``numpy.loadtxt`` of the whole file (the plain numpy parser);
 - write peer: a row-by-row ``",".join(map(repr, row))`` writer (the classic
@@ -12,7 +12,7 @@ the same process on the same file**:
 Loads are measured with pandas' C reader (the optional accelerator) and with
 the pure numpy fallback (pandas switched off).
 
-    python benchmarks/bench_io.py                 # 10^6 rows
+    python benchmarks/bench_io.py --rows 1e6      # 10^6 rows
     python benchmarks/bench_io.py --quick         # seconds
     python benchmarks/bench_io.py --out benchmarks/results/io.md
 """
@@ -65,7 +65,7 @@ def peer_load(path: Path, sep: str | None, skip: int) -> np.ndarray:
 
 def main() -> None:
     parser = base_parser(__doc__.splitlines()[0])
-    parser.add_argument("--rows", type=float, default=1e6)
+    parser.add_argument("--rows", type=float, default=2e5)
     args = parser.parse_args()
     n = 20_000 if args.quick else int(args.rows)
     repeats = args.repeats or 2

@@ -167,6 +167,8 @@ def environment_report(title: str, command: str | None = None) -> str:
     env = ", ".join(f"{v}={os.environ[v]!r}" if v in os.environ else f"{v} unset"
                     for v in OPENBLAS_VARS)
     lines.append(f"- environment: {env}")
+    if "numba" in sys.modules:
+        lines.append(f"- numba threads: {sys.modules['numba'].get_num_threads()}")
     lines.append(f"- load average at start (1/5/15 min): {load_average()}")
     lines.append("")
     return "\n".join(lines)
@@ -206,6 +208,9 @@ def base_parser(description: str, backends: bool = False,
         parser.add_argument("--backend", nargs="+", choices=["numpy", "numba"],
                             default=["numpy", "numba"],
                             help="qgmm backends to time, one column each (default: both)")
+        parser.add_argument("--threads", type=int, default=None,
+                            help="numba's and the BLAS libraries' threads for the whole run "
+                                 "(default: as the machine sets them)")
     if sections:
         parser.add_argument("--only", nargs="+", choices=sections, default=list(sections),
                             help="run only these sections")
@@ -232,6 +237,12 @@ def backends(args: argparse.Namespace) -> list[str]:
     chosen = [b for b in args.backend if b == "numpy" or kernels.available()]
     if not chosen:
         sys.exit("qgmm: error: numba is not installed; use --backend numpy")
+    if getattr(args, "threads", None):
+        apply_thread_limit(args.threads)
+        if kernels.available():
+            import numba
+
+            numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     if "numba" in chosen:
         kernels.warm_up()
     return chosen
