@@ -273,7 +273,7 @@ def section_compile(args, names) -> str:
 
 _SMALL_FIT = """
 import sys, time, warnings
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 import numpy as np
 import qgmm
 from qgmm import QGMM, Space, quaternion as Q
@@ -286,7 +286,7 @@ warnings.simplefilter("ignore")
 with qgmm.set_backend(sys.argv[2]):
     QGMM(Space(position=3, orientation="quaternion"), 8, random_state=0, tol=1e-4,
          max_iter=100).fit(X)
-print(time.perf_counter() - t0)
+print(time.perf_counter() - t0, time.process_time() - c0)
 """
 
 
@@ -298,14 +298,19 @@ def section_crossover(args, names) -> str:
             for b in names:
                 out = subprocess.run([sys.executable, "-c", _SMALL_FIT, str(n), b], env=env,
                                      check=True, capture_output=True, text=True)
-                t = float(out.stdout.split()[-1])
-                best[n, b] = min(best.get((n, b), np.inf), t)
-    rows = [[n, 8 * n, *(fmt_time(best[n, b]) for b in names),
-             ratio(best[n, names[-1]], best[n, names[0]]) if len(names) > 1 else ""]
-            for n in args.cross_n]
-    return ("### A whole small-fit process (imports, data, fit with K = 8), fastest of "
-            f"{args.repeats or 2}\n\n" + markdown_table(
-                ["N", "work (N x K)", *names, " / ".join(reversed(names))], rows))
+                wall, cpu = map(float, out.stdout.split()[-2:])
+                if wall < best.get((n, b), (np.inf,))[0]:
+                    best[n, b] = (wall, cpu)
+    last, first = names[-1], names[0]
+    rows = [[n, 8 * n, *(fmt_time(best[n, b][i]) for i in (0, 1) for b in names),
+             *([ratio(best[n, last][i], best[n, first][i]) for i in (0, 1)]
+               if len(names) > 1 else [])] for n in args.cross_n]
+    return ("### A whole small-fit process (imports, data, fit with K = 8, tol 1e-4), "
+            f"fastest of {args.repeats or 2}\n\n" + markdown_table(
+                ["N", "work (N x K)", *(f"wall {b}" for b in names),
+                 *(f"process CPU {b}" for b in names),
+                 *([f"wall {last} / {first}", f"CPU {last} / {first}"]
+                   if len(names) > 1 else [])], rows))
 
 
 def trees_child(N: int, K: int, iters: int, backend: str) -> None:
@@ -357,6 +362,8 @@ def main() -> None:
     parser.add_argument("--gmr-max", type=float, default=2e6,
                         help="largest N x K on which gmr runs (it is slow)")
     parser.add_argument("--scale-n", type=float, nargs="+", default=[1e5, 1e6, 1e7])
+    parser.add_argument("--cross-n", type=int, nargs="+", default=[1000, 4000, 16000, 64000],
+                        help="rows of the small fits (section crossover)")
     parser.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",
                         help="a directory holding a qgmm package (section trees)")
     parser.add_argument("--rounds", type=int, default=4, help="rounds of section trees")
@@ -365,7 +372,7 @@ def main() -> None:
     if args.only == list(SECTIONS):
         args.only = list(SECTIONS[:-1])  # trees only with --tree
     args.euclid, args.pass_n, args.check_n = (100_000, 16), 1_000_000, 100_000
-    args.scale_iters, args.cross_n = 3, [1000, 4000, 16000, 64000]
+    args.scale_iters = 3
     if args.quick:
         args.n, args.k, args.iters, args.scale_n = [3000], [4], 3, [5000]
         args.euclid, args.pass_n, args.check_n, args.cross_n = (3000, 4), 5000, 3000, [1000]
