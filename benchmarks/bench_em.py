@@ -359,7 +359,7 @@ def main() -> None:
                         help="sample counts of the peers grid")
     parser.add_argument("--k", type=int, nargs="+", default=[16], help="components (grid)")
     parser.add_argument("--iters", type=int, default=4, help="max_iter of the long fits")
-    parser.add_argument("--gmr-max", type=float, default=2e6,
+    parser.add_argument("--gmr-max", type=float, default=2e7,
                         help="largest N x K on which gmr runs (it is slow)")
     parser.add_argument("--scale-n", type=float, nargs="+", default=[1e5, 1e6, 1e7])
     parser.add_argument("--cross-n", type=int, nargs="+", default=[1000, 4000, 16000, 64000],
