@@ -9,6 +9,9 @@ Sections (``--only`` picks some; all but ``trees`` run by default):
   (one hard partition: ``init_labels`` for qgmm, its weights/means/covariances for the
   peers), ``tol=0``. Per iteration = ``(T(max_iter=n) - T(max_iter=1)) / (n_iter(n) -
   n_iter(1))`` of whole fits, median of the repetitions: what a fit pays once cancels.
+  T is the process CPU time (one thread per library by default, ``--threads``: time
+  spent waiting for a core on a shared machine is not in it); the wall-clock ratio is
+  shown too.
 - ``euclidean``: ``Space(x=6)`` against scikit-learn on the identical 6-D array from the
   same start: seconds per iteration and the two fitted log-likelihoods (EM is
   deterministic, so they must agree to rounding).
@@ -131,11 +134,12 @@ def _peer_cell(args, names, N: int, K: int) -> list[object]:
     reps = args.repeats_for(N * K)
     ours, sk, gm = em_timings(args, names, POSE, X, E, labels, init, reps,
                               N * K <= args.gmr_max)
-    return [fmt_n(N), K, *(fmt_time(ours[b].median) for b in names),
-            fmt_time(sk.median), fmt_time(gm.median) if gm else "not run",
-            *(ratio(ours[b].median, sk.median) for b in names),
-            *(ratio(ours[b].median, gm.median) if gm else "" for b in names),
-            reps, f"{max(o.load for o in ours.values()):.1f}"]
+    cells = [fmt_n(N), K, *(fmt_time(ours[b].cpu) for b in names), fmt_time(sk.cpu),
+             fmt_time(gm.cpu) if gm else "not run",
+             *(ratio(ours[b].cpu, sk.cpu) for b in names),
+             *(ratio(ours[b].cpu, gm.cpu) if gm else "" for b in names),
+             *(ratio(ours[b].wall, sk.wall) for b in names)]
+    return [*cells, reps, f"{max(o.load for o in ours.values()):.1f}"]
 
 
 def section_peers(args, names) -> str:
@@ -144,10 +148,11 @@ def section_peers(args, names) -> str:
         rows.append(_peer_cell(args, names, N, K))
         print(rows[-1], file=sys.stderr, flush=True)
     headers = ["N", "K", *(f"qgmm {b}" for b in names), "scikit-learn (6-D)", "gmr (6-D)",
-               *(f"{b} / sklearn" for b in names), *(f"{b} / gmr" for b in names), "reps",
-               "load"]
-    return (f"### EM seconds per iteration, pose data (qgmm) vs 6-D (peers), same start, "
-            f"n = {args.iters}\n\n" + markdown_table(headers, rows))
+               *(f"{b} / sklearn" for b in names), *(f"{b} / gmr" for b in names),
+               *(f"wall clock: {b} / sklearn" for b in names), "reps", "load"]
+    return ("### EM process CPU seconds per iteration, pose data (qgmm) vs 6-D (peers), same "
+            f"start, n = {args.iters}, {args.threads or 'default'} thread(s) each\n\n"
+            + markdown_table(headers, rows))
 
 
 def section_euclidean(args, names) -> str:
@@ -160,10 +165,11 @@ def section_euclidean(args, names) -> str:
     ll_s = sk.model.score(E)
     for b in names:
         ll = ours[b].model.score(E)
-        rows.append([fmt_n(N), K, b, fmt_time(ours[b].median), fmt_time(sk.median),
-                     ratio(ours[b].median, sk.median), f"{ll:.10f}", f"{ll_s:.10f}",
+        rows.append([fmt_n(N), K, b, fmt_time(ours[b].cpu), fmt_time(sk.cpu),
+                     ratio(ours[b].cpu, sk.cpu), f"{ll:.10f}", f"{ll_s:.10f}",
                      f"{abs(ll - ll_s) / abs(ll_s):.1e}", f"{ours[b].load:.1f}"])
-    return ("### Euclidean only: `Space(x=6)` vs scikit-learn on the identical array\n\n"
+    return ("### Euclidean only: `Space(x=6)` vs scikit-learn on the identical array (process "
+            "CPU seconds per iteration)\n\n"
             + markdown_table(["N", "K", "backend", "qgmm / iter", "sklearn / iter",
                               "qgmm / sklearn", "log-lik qgmm", "log-lik sklearn",
                               "rel. diff", "load"], rows))
@@ -359,9 +365,9 @@ def main() -> None:
                         help="sample counts of the peers grid")
     parser.add_argument("--k", type=int, nargs="+", default=[16], help="components (grid)")
     parser.add_argument("--iters", type=int, default=4, help="max_iter of the long fits")
-    parser.add_argument("--gmr-max", type=float, default=2e7,
+    parser.add_argument("--gmr-max", type=float, default=2e6,
                         help="largest N x K on which gmr runs (it is slow)")
-    parser.add_argument("--scale-n", type=float, nargs="+", default=[1e5, 1e6, 1e7])
+    parser.add_argument("--scale-n", type=float, nargs="+", default=[1e6, 1e7])
     parser.add_argument("--cross-n", type=int, nargs="+", default=[1000, 4000, 16000, 64000],
                         help="rows of the small fits (section crossover)")
     parser.add_argument("--tree", action="append", default=[], metavar="NAME=DIR",

@@ -260,10 +260,12 @@ def on_backends(names: Sequence[str], fn: Callable[[], object]) -> dict[str, obj
 
 
 def ratio(a: float, b: float) -> str:
-    """``a / b`` with 2 significant figures (``'n/a'`` if either is missing)."""
+    """``a / b`` to two decimals, 2 significant figures below 0.1 (``'n/a'`` if either is
+    missing)."""
     if not (np.isfinite(a) and np.isfinite(b)) or b == 0:
         return "n/a"
-    return f"{a / b:.2g}" if a / b < 10 else f"{a / b:.0f}"
+    r = a / b
+    return f"{r:.2g}" if abs(r) < 0.1 else f"{r:.2f}" if abs(r) < 10 else f"{r:.0f}"
 
 
 _LIMITER = None
@@ -464,11 +466,10 @@ def sklearn_fit(E, init, K, n):
 
 @dataclass
 class PerIteration:
-    """Result of :func:`per_iteration`."""
+    """Result of :func:`per_iteration`: seconds per EM iteration by two clocks."""
 
-    median: float  # seconds per EM iteration
-    values: list[float]  # one per repetition
-    callback: float  # median time between callbacks (QGMM only, else nan)
+    wall: float  # wall clock (perf_counter), median of the repetitions
+    cpu: float  # this process's CPU time (process_time), median of the repetitions
     iterations: int  # n_iter_ of the long fit
     load: float  # highest 1-minute load average seen
     model: object  # the last long fit
@@ -476,27 +477,34 @@ class PerIteration:
 
 def per_iteration(fit: Callable[[int], tuple], n: int, repeats: int) -> PerIteration:
     """Seconds per EM iteration: median over ``repeats`` of
-    ``(T(max_iter=n) - T(max_iter=1)) / (n_iter_(n) - n_iter_(1))``.
+    ``(T(max_iter=n) - T(max_iter=1)) / (n_iter_(n) - n_iter_(1))``, with T the wall
+    clock and, separately, the process CPU time of a whole ``fit(m)`` call.
 
     ``fit(m)`` fits with ``max_iter=m, tol=0`` and returns ``(seconds, n_iter_,
     callback intervals or None, model)``. One untimed ``fit(1)`` warms up first.
     The difference cancels what every fit pays once (validation, initialisation,
-    the final scoring pass), leaving only EM iterations.
+    the final scoring pass), leaving only EM iterations. With one thread per library
+    the CPU time is the steadier figure on a shared machine: time spent waiting for a
+    core is not in it.
     """
+    def timed(m: int):
+        t0, c0 = time.perf_counter(), time.process_time()
+        _, iterations, _, model = fit(m)
+        return time.perf_counter() - t0, time.process_time() - c0, iterations, model
+
     fit(1)
-    values, intervals, loads = [], [], []
+    wall, cpu, loads = [], [], []
     model = None
     i_n = 0
     for _ in range(repeats):
-        t1, i1, _, _ = fit(1)
-        tn, i_n, cb, model = fit(n)
+        w1, c1, i1, _ = timed(1)
+        wn, cn, i_n, model = timed(n)
         if i_n <= i1:
             raise RuntimeError(f"fit ran {i_n} iterations with max_iter={n}, tol=0")
-        values.append((tn - t1) / (i_n - i1))
-        intervals += cb or []
+        wall.append((wn - w1) / (i_n - i1))
+        cpu.append((cn - c1) / (i_n - i1))
         loads.append(load1())
-    cb_median = float(np.median(intervals)) if intervals else float("nan")
-    return PerIteration(float(np.median(values)), values, cb_median, i_n, max(loads), model)
+    return PerIteration(float(np.median(wall)), float(np.median(cpu)), i_n, max(loads), model)
 
 
 def fmt_n(n: float) -> str:

@@ -32,10 +32,10 @@ def main() -> None:
         if not script.is_file():
             print(f"[run_all] {script.name}: not found, skipped", flush=True)
             continue
-        out = HERE / "results" / f"{name}.md"
+        out = Path("benchmarks", "results", f"{name}.md")  # relative: it is in the header
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, str(script), "--out", str(out)], cwd=HERE,
-                              stdout=subprocess.DEVNULL)
+        proc = subprocess.run([sys.executable, str(script.relative_to(HERE.parent)), "--out",
+                               str(out)], cwd=HERE.parent, stdout=subprocess.DEVNULL)
         status = "ok" if proc.returncode == 0 else f"FAILED (exit {proc.returncode})"
         if proc.returncode:
             failed.append(name)
