@@ -14,7 +14,7 @@ import pytest
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 SCRIPTS = ["bench_em.py", "bench_regress.py", "bench_kinematics.py", "bench_reach.py",
-           "bench_io.py", "bench_dask.py"]
+           "bench_io.py", "bench_dask.py", "bench_browser.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
