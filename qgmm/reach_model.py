@@ -25,8 +25,14 @@ distribution it will be asked about:
    products with the distance and its squares, and its height) are combined
    by a logistic regression (``FEATURES``). The direction features carry what
    the mixtures resolve least at the outer shell: there, only a hand facing
-   away from the shoulder is reachable. On the Panda at 25 mm / 25 deg they
-   raised the accuracy on box x SO(3) test poses from 0.948 to 0.977.
+   away from the shoulder is reachable. Last, the geometry of the wrist: the
+   hand's distance from the first joint's axis, and of the wrist point (a point
+   fixed in the hand frame on the last joint's axis, :func:`wrist_point`) its
+   distance from the shoulder and from that axis, with their squares. They
+   carry what bounds an arm without a spherical wrist (a UR): its wrist point,
+   not its hand, has a reach shell, and it cannot come near the base axis. The
+   shoulder point lies on the first joint's axis (:func:`shoulder_point`), so
+   the distances do not depend on the base angle.
 3. **Calibration**: isotonic regression (pool-adjacent-violators) of the
    labels on the logistic score, on candidates the mixtures were not fitted to;
    its quality (accuracy, false-positive rate, ROC-AUC, expected calibration
@@ -37,9 +43,10 @@ isotonic calibration of the FK log-density alone, and of a density fitted with
 density-flattening sample weights (``1 / p_fk``), both rank and calibrate worse
 than the two-mixture classifier.
 
-Model files: JSON, format ``qgmm-reach-model`` version 2 (version 1 files, with
-the first four features only, are still read), holding the three
-mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the robot's name and a
+Model files: JSON, format ``qgmm-reach-model`` version 3 (version 1 and 2 files,
+with the first four or fifteen features only, are still read), holding the three
+mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the shoulder point, the
+first joint's axis and the wrist point of the features, the robot's name and a
 SHA-256 of its kinematics (joints, origins, axes, limits), the link, the TCP,
 the tolerance, the calibration and its measured quality. ``qgmm.load`` still
 reads plain model files; :func:`load_reach_model` reads either kind.
@@ -62,20 +69,27 @@ from ._parameters import MAX_ABS_VALUE
 from ._validation import check_callback, check_int, check_number, float_array, rng_from
 from .space import Space
 
-__all__ = ["ReachModel", "Cancelled", "load_reach_model", "bundled_reach_model", "kinematics_hash"]
+__all__ = ["ReachModel", "Cancelled", "load_reach_model", "bundled_reach_model", "kinematics_hash",
+           "base_axis", "shoulder_point", "wrist_point"]
 
 Array = NDArray[np.float64]
 SPACE = Space(position=3, orientation="quaternion")
 FORMAT = "qgmm-reach-model"
-VERSION = 2
-#: The logistic stack's features (version 1 files have the first four only).
+VERSION = 3
+#: The logistic stack's features (version 1 files have the first four only, version 2
+#: files the first fifteen).
 FEATURES = ("log ratio", "fk log-density", "shoulder distance", "shoulder distance squared",
             "radial x in hand", "radial y in hand", "radial z in hand",
             "radial x in hand times distance", "radial y in hand times distance",
             "radial z in hand times distance", "radial x in hand squared",
             "radial y in hand squared", "radial z in hand squared", "radial height",
-            "radial height times distance")
+            "radial height times distance", "axis radius", "axis radius squared",
+            "wrist distance", "wrist distance squared", "wrist axis radius",
+            "wrist axis radius squared")
 FEATURES_V1 = FEATURES[:4]
+FEATURES_V2 = FEATURES[:15]
+#: Feature names by file version.
+VERSION_FEATURES = {1: FEATURES_V1, 2: FEATURES_V2, 3: FEATURES}
 BOX_PAD = 0.05  # m, the candidate box around the FK positions' bounding box
 NEAR_POSITION = 0.03  # m, noise of the near-boundary candidates
 NEAR_ANGLE = 20.0  # deg
@@ -120,23 +134,89 @@ def kinematics_hash(robot) -> str:
     return h.hexdigest()
 
 
-def shoulder_point(robot, link: str) -> Array:
-    """The origin of the second movable joint on the chain to ``link`` at the zero
-    configuration (clipped into the limits), in the root frame: the centre of the arm's
-    reach for the shoulder-distance feature and the max-radius check. The root origin if
-    the chain has fewer than two movable joints."""
+def _movable_chain(robot, link: str) -> list:
+    """The movable joints (revolute, continuous, prismatic) from the root to ``link``."""
     parent = {j.child: j for j in robot.urdf.robot.joints}
     chain, name = [], link
     while name in parent:
         chain.append(parent[name])
         name = parent[name].parent
-    movable = [j for j in reversed(chain) if j.type in ("revolute", "continuous", "prismatic")]
+    return [j for j in reversed(chain) if j.type in ("revolute", "continuous", "prismatic")]
+
+
+def _zero_configuration(robot) -> Array:
+    return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+
+
+def _joint_line(robot, joint, q: Array) -> tuple[Array, Array]:
+    """A joint's axis at configuration ``q``: ``(point (3,), unit direction (3,))`` in the
+    root frame (the point: the joint's origin)."""
+    T = np.asarray(robot.fk_matrices(q, joint.parent)).reshape(4, 4)
+    W = T @ (np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float))
+    a = W[:3, :3] @ (np.array([1.0, 0.0, 0.0]) if joint.axis is None
+                     else np.asarray(joint.axis, dtype=float))
+    return W[:3, 3].copy(), a / np.linalg.norm(a)
+
+
+def base_axis(robot, link: str) -> tuple[Array, Array]:
+    """The first movable joint's axis on the chain to ``link`` (it does not move with the
+    joints): ``(point (3,), unit direction (3,))`` in the root frame; the root's z axis if the
+    chain has no movable joint."""
+    movable = _movable_chain(robot, link)
+    if not movable:
+        return np.zeros(3), np.array([0.0, 0.0, 1.0])
+    return _joint_line(robot, movable[0], _zero_configuration(robot))
+
+
+def shoulder_point(robot, link: str) -> Array:
+    """The centre of the arm's reach for the shoulder-distance features and the max-radius
+    check, in the root frame: the origin of the second movable joint on the chain to
+    ``link`` at the zero configuration (clipped into the limits), projected onto the first
+    joint's axis when that joint turns. The projection keeps the centre fixed however the
+    first joint turns (an arm whose shoulder sits off the base axis, as on a UR, otherwise
+    gets a centre that is right at one base angle only). The root origin if the chain has
+    fewer than two movable joints."""
+    movable = _movable_chain(robot, link)
     if len(movable) < 2:
         return np.zeros(3)
-    q0 = np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    q0 = _zero_configuration(robot)
     T = np.asarray(robot.fk_matrices(q0, movable[1].parent)).reshape(4, 4)
     origin = np.eye(4) if movable[1].origin is None else np.asarray(movable[1].origin)
-    return (T @ origin)[:3, 3].copy()
+    point = (T @ origin)[:3, 3].copy()
+    if movable[0].type == "prismatic":
+        return point
+    p0, a0 = _joint_line(robot, movable[0], q0)
+    return p0 + float((point - p0) @ a0) * a0
+
+
+def wrist_point(robot, link: str, tcp: Any = None) -> Array:
+    """The wrist point in the hand frame (``link``'s, or the tool frame ``tcp``'s), metres:
+    the point of the last joint's axis nearest to the second-last joint's axis (where they
+    cross, if they do; the last joint's origin if they are parallel or there is one joint).
+    It is fixed in the hand frame, and where the hand pose puts it is what the arm up to the
+    last two joints has to reach."""
+    movable = _movable_chain(robot, link)
+    q0 = _zero_configuration(robot)
+    T = np.asarray(robot.fk_matrices(q0, link) if tcp is None
+                   else robot.fk_matrices(q0, tcp=tcp)).reshape(4, 4)
+    if not movable:
+        return np.zeros(3)
+    p1, a1 = _joint_line(robot, movable[-1], q0)
+    w = p1
+    if len(movable) > 1:
+        p2, a2 = _joint_line(robot, movable[-2], q0)
+        n2 = np.cross(a2, np.cross(a1, a2))
+        if abs(a1 @ n2) > 1e-9:  # not parallel
+            w = p1 + float((p2 - p1) @ n2 / (a1 @ n2)) * a1
+    return T[:3, :3].T @ (w - T[:3, 3])
+
+
+def axis_radius(P: Array, axis: tuple[Array, Array]) -> Array:
+    """``(N,)`` distances of points ``P (N, 3)`` from the line ``axis = (point, unit
+    direction)``."""
+    d = P - axis[0]
+    along = d @ axis[1]
+    return np.sqrt(np.maximum(np.einsum("ij,ij->i", d, d) - along * along, 0.0))
 
 
 # ------------------------------------------------------------ calibration maths
@@ -251,16 +331,24 @@ class ReachModel:
     """Calibrated ``P(reachable)`` of hand poses of one robot link (see the module docs).
 
     Build one with :meth:`fit`; read one with :meth:`load`. Attributes: ``positive``,
-    ``negative``, ``fk`` (fitted QGMMs), ``coef`` (5,), ``knots`` (isotonic ``(x, y)``),
-    ``shoulder`` (3,), ``meta`` (robot name, kinematics hash, link, tcp, tolerance, sizes)
-    and ``quality`` (held-out measures of :func:`quality`).
+    ``negative``, ``fk`` (fitted QGMMs), ``coef`` (``n_features + 1``,), ``knots``
+    (isotonic ``(x, y)``), ``shoulder`` (3,), ``axis`` (the first joint's axis: point (3,)
+    and unit direction (3,), root frame), ``wrist`` (the wrist point in the hand frame,
+    (3,)), ``meta`` (robot name, kinematics hash, link, tcp, tolerance, sizes) and
+    ``quality`` (held-out measures of :func:`quality`). ``axis`` and ``wrist`` are ``None``
+    for a model read from a version 1 or 2 file (its features do not use them).
     """
 
     space = SPACE
 
     def __init__(self, positive, negative, fk, coef: ArrayLike, knots: tuple[ArrayLike, ArrayLike],
-                 shoulder: ArrayLike, meta: dict[str, Any], quality: dict[str, float]) -> None:
+                 shoulder: ArrayLike, meta: dict[str, Any], quality: dict[str, float],
+                 axis: tuple[ArrayLike, ArrayLike] | None = None,
+                 wrist: ArrayLike | None = None) -> None:
         self.positive, self.negative, self.fk = positive, negative, fk
+        self.axis = None if axis is None else (np.asarray(axis[0], dtype=np.float64),
+                                               np.asarray(axis[1], dtype=np.float64))
+        self.wrist = None if wrist is None else np.asarray(wrist, dtype=np.float64)
         self.coef = np.asarray(coef, dtype=np.float64)
         self.knots = (np.asarray(knots[0], dtype=np.float64),
                       np.asarray(knots[1], dtype=np.float64))
@@ -357,7 +445,8 @@ class ReachModel:
         negative = mixture(Xf[~yf], n_components, 2)
         shoulder = shoulder_point(robot, link)
         model = cls(positive, negative, fk_model, np.zeros(len(FEATURES) + 1),
-                    (np.zeros(2), np.zeros(2)), shoulder, {}, {})
+                    (np.zeros(2), np.zeros(2)), shoulder, {}, {}, base_axis(robot, link),
+                    wrist_point(robot, link, tcp))
         model.coef = logistic_fit(model.features(Xf), yf.astype(np.float64))
         model.knots = isotonic_fit(model.score(C[cal_i]), y[cal_i])
         p_test = model.probability_ambient(C[test_i])
@@ -376,7 +465,8 @@ class ReachModel:
     # ---------------------------------------------------------- queries
     @property
     def n_features(self) -> int:
-        """Features of the logistic stack: 15 (``FEATURES``), or 4 for a version 1 file."""
+        """Features of the logistic stack: 21 (``FEATURES``), or 4 / 15 for a version 1 / 2
+        file."""
         return self.coef.size - 1
 
     def features(self, X: Array) -> Array:
@@ -384,7 +474,12 @@ class ReachModel:
         log-density ratio reachable/unreachable, floored FK log-density, shoulder distance
         ``r`` and ``r^2``; then the unit direction from the shoulder expressed in the hand
         frame ``v = R^T u`` (which way the hand faces relative to the arm's reach), ``v r``,
-        ``v^2``, the direction's height ``u_z`` and ``u_z r``."""
+        ``v^2``, the direction's height ``u_z`` and ``u_z r``; then the hand position's
+        distance ``rho`` from the first joint's axis and ``rho^2``, and of the wrist point
+        ``w = p + R wrist`` its distance from the shoulder ``r_w``, ``r_w^2``, its distance
+        from the first joint's axis ``rho_w`` and ``rho_w^2`` (what an arm without a
+        spherical wrist can reach is bounded in ``r_w``, and near the base axis in
+        ``rho_w``)."""
         ratio = self.positive.score_samples(X) - self.negative.score_samples(X)
         base = np.maximum(self.fk.score_samples(X), LOG_FLOOR)
         d = X[:, :3] - self.shoulder
@@ -392,9 +487,19 @@ class ReachModel:
         if self.n_features == len(FEATURES_V1):
             return np.column_stack([ratio, base, r, r * r])
         u = d / np.maximum(r, 1e-12)[:, None]
-        v = np.einsum("nji,nj->ni", quat.to_matrix(X[:, 3:]), u)
-        return np.column_stack([ratio, base, r, r * r, v, v * r[:, None], v * v, u[:, 2],
-                                u[:, 2] * r])
+        R = quat.to_matrix(X[:, 3:])
+        v = np.einsum("nji,nj->ni", R, u)
+        F = [ratio, base, r, r * r, v, v * r[:, None], v * v, u[:, 2], u[:, 2] * r]
+        if self.n_features == len(FEATURES_V2):
+            return np.column_stack(F)
+        if self.axis is None or self.wrist is None:
+            raise ValueError("a reach model with the wrist features needs its axis and wrist")
+        rho = axis_radius(X[:, :3], self.axis)
+        W = X[:, :3] + R @ self.wrist
+        dw = W - self.shoulder
+        r_w = np.sqrt(np.einsum("ij,ij->i", dw, dw))
+        rho_w = axis_radius(W, self.axis)
+        return np.column_stack(F + [rho, rho * rho, r_w, r_w * r_w, rho_w, rho_w * rho_w])
 
     def score(self, X: Array) -> Array:
         """``(N,)`` the logistic score (log-odds before calibration) of ambient poses."""
@@ -471,12 +576,18 @@ class ReachModel:
 
     # ---------------------------------------------------------- files
     def to_dict(self) -> dict[str, Any]:
-        """The JSON-ready document (format ``qgmm-reach-model``, version 2; 1 for a model
-        read from a version 1 file)."""
+        """The JSON-ready document (format ``qgmm-reach-model``, version 3; 1 or 2 for a
+        model read from a version 1 or 2 file)."""
         from .io import model_to_dict
 
-        version = VERSION if self.n_features == len(FEATURES) else 1
-        return {"format": FORMAT, "version": version, "meta": self.meta,
+        version = next(v for v, names in VERSION_FEATURES.items()
+                       if len(names) == self.n_features)
+        extra: dict[str, Any] = {}
+        if version >= 3 and self.axis is not None and self.wrist is not None:
+            extra = {"axis": {"point": self.axis[0].tolist(),
+                              "direction": self.axis[1].tolist()},
+                     "wrist": self.wrist.tolist()}
+        return {"format": FORMAT, "version": version, "meta": self.meta, **extra,
                 "quality": self.quality, "shoulder": self.shoulder.tolist(),
                 "calibration": {"features": list(FEATURES[:self.n_features]),
                                 "coef": self.coef.tolist(), "knots_x": self.knots[0].tolist(),
@@ -500,10 +611,11 @@ class ReachModel:
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
             raise fail(f"not a reach model file (expected \"format\": \"{FORMAT}\")")
         version = doc.get("version")
-        if version not in (1, VERSION):
+        if type(version) is not int or version not in VERSION_FEATURES:
             raise fail(f"reach model version {version!r} is not supported "
-                       f"(this qgmm reads versions 1 and {VERSION})")
-        names = FEATURES_V1 if version == 1 else FEATURES
+                       f"(this qgmm reads versions 1 to {VERSION})")
+        names = VERSION_FEATURES[version]
+        axis = wrist = None
         try:
             mix = doc["mixtures"]
             models = [model_from_dict(mix[k], f"{source} mixtures.{k}")
@@ -511,8 +623,16 @@ class ReachModel:
             cal = doc["calibration"]
             coef = float_array(cal["coef"], "calibration.coef", shape=(len(names) + 1,),
                                finite=True)
-            if version != 1 and tuple(cal.get("features", ())) != FEATURES:
-                raise ValueError(f"calibration.features must be {list(FEATURES)}")
+            if version != 1 and tuple(cal.get("features", ())) != names:
+                raise ValueError(f"calibration.features must be {list(names)}")
+            if version >= 3:
+                direction = float_array(doc["axis"]["direction"], "axis.direction",
+                                        shape=(3,), finite=True)
+                if abs(np.linalg.norm(direction) - 1.0) > 1e-9:
+                    raise ValueError("axis.direction must be a unit vector")
+                axis = (float_array(doc["axis"]["point"], "axis.point", shape=(3,),
+                                    finite=True), direction)
+                wrist = float_array(doc["wrist"], "wrist", shape=(3,), finite=True)
             kx = float_array(cal["knots_x"], "calibration.knots_x", shape=(None,), finite=True)
             ky = float_array(cal["knots_y"], "calibration.knots_y", shape=(kx.size,),
                              finite=True)
@@ -534,7 +654,8 @@ class ReachModel:
                 ToolFrame.from_dict(meta["tcp"])
             except ValueError as exc:
                 raise fail(f"meta.tcp: {exc}") from None
-        return cls(models[0], models[1], models[2], coef, (kx, ky), shoulder, meta, qual)
+        return cls(models[0], models[1], models[2], coef, (kx, ky), shoulder, meta, qual,
+                   axis, wrist)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ReachModel:

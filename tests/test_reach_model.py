@@ -261,7 +261,67 @@ def test_direction_features_against_scipy(ur3):
     np.testing.assert_allclose(F[:, 4:7], v, atol=1e-12)
     np.testing.assert_allclose(F[:, 7:10], v * r[:, None], atol=1e-12)
     np.testing.assert_allclose(F[:, 10:13], v * v, atol=1e-12)
-    np.testing.assert_allclose(F[:, 13:], np.column_stack([u[:, 2], u[:, 2] * r]), atol=1e-12)
+    np.testing.assert_allclose(F[:, 13:15], np.column_stack([u[:, 2], u[:, 2] * r]),
+                               atol=1e-12)
+
+
+def test_wrist_features_against_forward_kinematics(ur3):
+    """The UR3's last two axes cross at the origin of its wrist_3_link: the wrist point that
+    the hand pose places (scipy's rotation of the stored offset) is that link's FK position;
+    the base axis is the vertical through the shoulder, so the axis radii are hypot(x, y)."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import base_axis, shoulder_point, wrist_point
+
+    arm, model = ur3
+    link = model.meta["link"]
+    np.testing.assert_allclose(model.axis[0][:2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(model.axis[1], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(model.shoulder[:2], 0.0, atol=1e-12)  # on the base axis
+    np.testing.assert_allclose(model.shoulder, shoulder_point(arm, link))
+    np.testing.assert_allclose(model.axis[0], base_axis(arm, link)[0])
+    rng = np.random.default_rng(5)
+    q = rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (40, arm.n_joints))
+    T = arm.fk_matrices(q, link)
+    X = np.column_stack([T[:, :3, 3], Q.from_matrix(T[:, :3, :3])])
+    W = X[:, :3] + Rotation.from_quat(X[:, [4, 5, 6, 3]]).apply(model.wrist)
+    np.testing.assert_allclose(W, arm.fk_matrices(q, "wrist_3_link")[:, :3, 3], atol=1e-9)
+    np.testing.assert_allclose(model.wrist, wrist_point(arm, link))
+    F = model.features(X)
+    rho = np.hypot(X[:, 0], X[:, 1])
+    r_w = np.linalg.norm(W - model.shoulder, axis=1)
+    rho_w = np.hypot(W[:, 0], W[:, 1])
+    np.testing.assert_allclose(F[:, 15:], np.column_stack(
+        [rho, rho ** 2, r_w, r_w ** 2, rho_w, rho_w ** 2]), atol=1e-9)
+
+
+def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
+    import json
+
+    _, model = ur3
+    doc = model.to_dict()
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 22
+    doc["version"] = 2
+    del doc["axis"], doc["wrist"]
+    doc["calibration"]["coef"] = doc["calibration"]["coef"][:15] + [0.5]
+    doc["calibration"]["features"] = doc["calibration"]["features"][:15]
+    (tmp_path / "v2.json").write_text(json.dumps(doc))
+    old = ReachModel.load(tmp_path / "v2.json")
+    X = np.column_stack([np.full((20, 3), 0.2), haar_quaternions(20, np.random.default_rng(0))])
+    assert old.n_features == 15 and old.axis is None and old.wrist is None
+    np.testing.assert_allclose(old.score(X), model.features(X)[:, :15] @ old.coef[:15] + 0.5)
+    again = old.to_dict()
+    assert again["version"] == 2 and "wrist" not in again
+    assert again["calibration"] == doc["calibration"]
+    doc["version"] = 3   # fifteen coefficients and no wrist are not a version 3 model
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bad.json: .*calibration.coef"):
+        ReachModel.load(tmp_path / "bad.json")
+    doc["calibration"]["coef"] = model.to_dict()["calibration"]["coef"]
+    doc["calibration"]["features"] = model.to_dict()["calibration"]["features"]
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bad.json: missing key 'axis'"):
+        ReachModel.load(tmp_path / "bad.json")
 
 
 def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
@@ -269,8 +329,9 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 2 and len(doc["calibration"]["coef"]) == 16
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 22
     doc["version"] = 1
+    del doc["axis"], doc["wrist"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:4] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:4]
     (tmp_path / "v1.json").write_text(json.dumps(doc))
