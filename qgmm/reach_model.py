@@ -28,9 +28,12 @@ distribution it will be asked about:
    away from the shoulder is reachable. Last, the geometry of the wrist: the
    hand's distance from the first joint's axis, and of the wrist point (a point
    fixed in the hand frame on the last joint's axis, :func:`wrist_point`) its
-   distance from the shoulder and from that axis, with their squares. They
-   carry what bounds an arm without a spherical wrist (a UR): its wrist point,
-   not its hand, has a reach shell, and it cannot come near the base axis. The
+   distance from the shoulder and from that axis, with their squares; and the
+   nearest and farthest shoulder distances of the wrist circle (the circle the
+   last joint turns the second-last joint's point on, :func:`wrist_circle`).
+   They carry what bounds an arm without a spherical wrist (a UR): its wrist
+   point, not its hand, has a reach shell, and it cannot come near the base
+   axis. The
    shoulder point lies on the first joint's axis (:func:`shoulder_point`), so
    the distances do not depend on the base angle.
 3. **Calibration**: isotonic regression (pool-adjacent-violators) of the
@@ -46,7 +49,7 @@ than the two-mixture classifier.
 Model files: JSON, format ``qgmm-reach-model`` version 3 (version 1 and 2 files,
 with the first four or fifteen features only, are still read), holding the three
 mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the shoulder point, the
-first joint's axis and the wrist point of the features, the robot's name and a
+first joint's axis, the wrist point and the wrist circle of the features, the robot's name and a
 SHA-256 of its kinematics (joints, origins, axes, limits), the link, the TCP,
 the tolerance, the calibration and its measured quality. ``qgmm.load`` still
 reads plain model files; :func:`load_reach_model` reads either kind.
@@ -70,7 +73,7 @@ from ._validation import check_callback, check_int, check_number, float_array, r
 from .space import Space
 
 __all__ = ["ReachModel", "Cancelled", "load_reach_model", "bundled_reach_model", "kinematics_hash",
-           "base_axis", "shoulder_point", "wrist_point"]
+           "base_axis", "shoulder_point", "wrist_point", "wrist_circle"]
 
 Array = NDArray[np.float64]
 SPACE = Space(position=3, orientation="quaternion")
@@ -85,7 +88,9 @@ FEATURES = ("log ratio", "fk log-density", "shoulder distance", "shoulder distan
             "radial y in hand squared", "radial z in hand squared", "radial height",
             "radial height times distance", "axis radius", "axis radius squared",
             "wrist distance", "wrist distance squared", "wrist axis radius",
-            "wrist axis radius squared")
+            "wrist axis radius squared", "wrist circle near distance",
+            "wrist circle far distance", "wrist circle near distance squared",
+            "wrist circle far distance squared")
 FEATURES_V1 = FEATURES[:4]
 FEATURES_V2 = FEATURES[:15]
 #: Feature names by file version.
@@ -189,26 +194,51 @@ def shoulder_point(robot, link: str) -> Array:
     return p0 + float((point - p0) @ a0) * a0
 
 
+def _nearest_on(line: tuple[Array, Array], other: tuple[Array, Array]) -> Array:
+    """The point of ``line = (point, unit direction)`` nearest to the line ``other`` (the
+    line's point if the two are parallel)."""
+    (p, a), (q, b) = line, other
+    n = np.cross(b, np.cross(a, b))  # normal of the plane through `other` containing a x b
+    if abs(a @ n) < 1e-9:
+        return p
+    return p + float((q - p) @ n / (a @ n)) * a
+
+
+def _hand_lines(robot, link: str, tcp: Any) -> tuple[Array, list[tuple[Array, Array]]]:
+    """The hand's transform ``(4, 4)`` and the movable joints' axes (root frame) at the zero
+    configuration."""
+    q0 = _zero_configuration(robot)
+    T = np.asarray(robot.fk_matrices(q0, link) if tcp is None
+                   else robot.fk_matrices(q0, tcp=tcp)).reshape(4, 4)
+    return T, [_joint_line(robot, j, q0) for j in _movable_chain(robot, link)]
+
+
 def wrist_point(robot, link: str, tcp: Any = None) -> Array:
     """The wrist point in the hand frame (``link``'s, or the tool frame ``tcp``'s), metres:
     the point of the last joint's axis nearest to the second-last joint's axis (where they
     cross, if they do; the last joint's origin if they are parallel or there is one joint).
     It is fixed in the hand frame, and where the hand pose puts it is what the arm up to the
     last two joints has to reach."""
-    movable = _movable_chain(robot, link)
-    q0 = _zero_configuration(robot)
-    T = np.asarray(robot.fk_matrices(q0, link) if tcp is None
-                   else robot.fk_matrices(q0, tcp=tcp)).reshape(4, 4)
-    if not movable:
+    T, lines = _hand_lines(robot, link, tcp)
+    if not lines:
         return np.zeros(3)
-    p1, a1 = _joint_line(robot, movable[-1], q0)
-    w = p1
-    if len(movable) > 1:
-        p2, a2 = _joint_line(robot, movable[-2], q0)
-        n2 = np.cross(a2, np.cross(a1, a2))
-        if abs(a1 @ n2) > 1e-9:  # not parallel
-            w = p1 + float((p2 - p1) @ n2 / (a1 @ n2)) * a1
+    w = lines[-1][0] if len(lines) < 2 else _nearest_on(lines[-1], lines[-2])
     return T[:3, :3].T @ (w - T[:3, 3])
+
+
+def wrist_circle(robot, link: str, tcp: Any = None) -> tuple[Array, Array, float]:
+    """The circle the last joint turns the second-last joint's point about, in the hand
+    frame: ``(centre (3,), unit axis (3,), radius)`` (metres). The point is that of the
+    second-last joint's axis nearest to the third-last's; the circle is fixed in the hand
+    frame, and the arm up to the last three joints has to reach one of its points. Radius 0
+    at :func:`wrist_point` if the chain has fewer than three movable joints."""
+    T, lines = _hand_lines(robot, link, tcp)
+    R, t = T[:3, :3], T[:3, 3]
+    if len(lines) < 3:
+        return wrist_point(robot, link, tcp), R.T @ (lines[-1][1] if lines else R[:, 2]), 0.0
+    (p1, a1), point = lines[-1], _nearest_on(lines[-2], lines[-3])
+    centre = p1 + float((point - p1) @ a1) * a1
+    return R.T @ (centre - t), R.T @ a1, float(np.linalg.norm(point - centre))
 
 
 def axis_radius(P: Array, axis: tuple[Array, Array]) -> Array:
@@ -334,9 +364,10 @@ class ReachModel:
     ``negative``, ``fk`` (fitted QGMMs), ``coef`` (``n_features + 1``,), ``knots``
     (isotonic ``(x, y)``), ``shoulder`` (3,), ``axis`` (the first joint's axis: point (3,)
     and unit direction (3,), root frame), ``wrist`` (the wrist point in the hand frame,
-    (3,)), ``meta`` (robot name, kinematics hash, link, tcp, tolerance, sizes) and
-    ``quality`` (held-out measures of :func:`quality`). ``axis`` and ``wrist`` are ``None``
-    for a model read from a version 1 or 2 file (its features do not use them).
+    (3,)), ``circle`` (the wrist circle in the hand frame: centre (3,), unit axis (3,),
+    radius), ``meta`` (robot name, kinematics hash, link, tcp, tolerance, sizes) and
+    ``quality`` (held-out measures of :func:`quality`). ``axis``, ``wrist`` and ``circle``
+    are ``None`` for a model read from a version 1 or 2 file (its features do not use them).
     """
 
     space = SPACE
@@ -344,11 +375,15 @@ class ReachModel:
     def __init__(self, positive, negative, fk, coef: ArrayLike, knots: tuple[ArrayLike, ArrayLike],
                  shoulder: ArrayLike, meta: dict[str, Any], quality: dict[str, float],
                  axis: tuple[ArrayLike, ArrayLike] | None = None,
-                 wrist: ArrayLike | None = None) -> None:
+                 wrist: ArrayLike | None = None,
+                 circle: tuple[ArrayLike, ArrayLike, float] | None = None) -> None:
         self.positive, self.negative, self.fk = positive, negative, fk
         self.axis = None if axis is None else (np.asarray(axis[0], dtype=np.float64),
                                                np.asarray(axis[1], dtype=np.float64))
         self.wrist = None if wrist is None else np.asarray(wrist, dtype=np.float64)
+        self.circle = None if circle is None else (np.asarray(circle[0], dtype=np.float64),
+                                                   np.asarray(circle[1], dtype=np.float64),
+                                                   float(circle[2]))
         self.coef = np.asarray(coef, dtype=np.float64)
         self.knots = (np.asarray(knots[0], dtype=np.float64),
                       np.asarray(knots[1], dtype=np.float64))
@@ -446,7 +481,7 @@ class ReachModel:
         shoulder = shoulder_point(robot, link)
         model = cls(positive, negative, fk_model, np.zeros(len(FEATURES) + 1),
                     (np.zeros(2), np.zeros(2)), shoulder, {}, {}, base_axis(robot, link),
-                    wrist_point(robot, link, tcp))
+                    wrist_point(robot, link, tcp), wrist_circle(robot, link, tcp))
         model.coef = logistic_fit(model.features(Xf), yf.astype(np.float64))
         model.knots = isotonic_fit(model.score(C[cal_i]), y[cal_i])
         p_test = model.probability_ambient(C[test_i])
@@ -479,7 +514,9 @@ class ReachModel:
         ``w = p + R wrist`` its distance from the shoulder ``r_w``, ``r_w^2``, its distance
         from the first joint's axis ``rho_w`` and ``rho_w^2`` (what an arm without a
         spherical wrist can reach is bounded in ``r_w``, and near the base axis in
-        ``rho_w``)."""
+        ``rho_w``); last, the nearest and farthest distances ``n``, ``f`` of the wrist circle
+        (centre ``p + R centre``, axis ``R axis``) from the shoulder, ``n^2`` and ``f^2``: the
+        range of shoulder distances the arm up to the last three joints has to reach."""
         ratio = self.positive.score_samples(X) - self.negative.score_samples(X)
         base = np.maximum(self.fk.score_samples(X), LOG_FLOOR)
         d = X[:, :3] - self.shoulder
@@ -492,14 +529,22 @@ class ReachModel:
         F = [ratio, base, r, r * r, v, v * r[:, None], v * v, u[:, 2], u[:, 2] * r]
         if self.n_features == len(FEATURES_V2):
             return np.column_stack(F)
-        if self.axis is None or self.wrist is None:
-            raise ValueError("a reach model with the wrist features needs its axis and wrist")
+        if self.axis is None or self.wrist is None or self.circle is None:
+            raise ValueError("a reach model with the wrist features needs its axis, wrist "
+                             "and circle")
         rho = axis_radius(X[:, :3], self.axis)
         W = X[:, :3] + R @ self.wrist
         dw = W - self.shoulder
         r_w = np.sqrt(np.einsum("ij,ij->i", dw, dw))
         rho_w = axis_radius(W, self.axis)
-        return np.column_stack(F + [rho, rho * rho, r_w, r_w * r_w, rho_w, rho_w * rho_w])
+        centre, normal, radius = self.circle
+        e = self.shoulder - (X[:, :3] + R @ centre)
+        along = np.einsum("ij,ij->i", e, R @ normal)
+        across = np.sqrt(np.maximum(np.einsum("ij,ij->i", e, e) - along * along, 0.0))
+        near = np.hypot(along, across - radius)
+        far = np.hypot(along, across + radius)
+        return np.column_stack(F + [rho, rho * rho, r_w, r_w * r_w, rho_w, rho_w * rho_w,
+                                    near, far, near * near, far * far])
 
     def score(self, X: Array) -> Array:
         """``(N,)`` the logistic score (log-odds before calibration) of ambient poses."""
@@ -583,10 +628,14 @@ class ReachModel:
         version = next(v for v, names in VERSION_FEATURES.items()
                        if len(names) == self.n_features)
         extra: dict[str, Any] = {}
-        if version >= 3 and self.axis is not None and self.wrist is not None:
+        if version >= 3 and self.axis is not None and self.wrist is not None \
+                and self.circle is not None:
             extra = {"axis": {"point": self.axis[0].tolist(),
                               "direction": self.axis[1].tolist()},
-                     "wrist": self.wrist.tolist()}
+                     "wrist": self.wrist.tolist(),
+                     "wrist_circle": {"centre": self.circle[0].tolist(),
+                                      "axis": self.circle[1].tolist(),
+                                      "radius": self.circle[2]}}
         return {"format": FORMAT, "version": version, "meta": self.meta, **extra,
                 "quality": self.quality, "shoulder": self.shoulder.tolist(),
                 "calibration": {"features": list(FEATURES[:self.n_features]),
@@ -615,7 +664,7 @@ class ReachModel:
             raise fail(f"reach model version {version!r} is not supported "
                        f"(this qgmm reads versions 1 to {VERSION})")
         names = VERSION_FEATURES[version]
-        axis = wrist = None
+        axis = wrist = circle = None
         try:
             mix = doc["mixtures"]
             models = [model_from_dict(mix[k], f"{source} mixtures.{k}")
@@ -626,13 +675,13 @@ class ReachModel:
             if version != 1 and tuple(cal.get("features", ())) != names:
                 raise ValueError(f"calibration.features must be {list(names)}")
             if version >= 3:
-                direction = float_array(doc["axis"]["direction"], "axis.direction",
-                                        shape=(3,), finite=True)
-                if abs(np.linalg.norm(direction) - 1.0) > 1e-9:
-                    raise ValueError("axis.direction must be a unit vector")
                 axis = (float_array(doc["axis"]["point"], "axis.point", shape=(3,),
-                                    finite=True), direction)
+                                    finite=True), _unit(doc["axis"]["direction"], "axis.direction"))
                 wrist = float_array(doc["wrist"], "wrist", shape=(3,), finite=True)
+                c = doc["wrist_circle"]
+                circle = (float_array(c["centre"], "wrist_circle.centre", shape=(3,),
+                                      finite=True), _unit(c["axis"], "wrist_circle.axis"),
+                          check_number(c["radius"], "wrist_circle.radius", 0, MAX_ABS_VALUE))
             kx = float_array(cal["knots_x"], "calibration.knots_x", shape=(None,), finite=True)
             ky = float_array(cal["knots_y"], "calibration.knots_y", shape=(kx.size,),
                              finite=True)
@@ -655,7 +704,7 @@ class ReachModel:
             except ValueError as exc:
                 raise fail(f"meta.tcp: {exc}") from None
         return cls(models[0], models[1], models[2], coef, (kx, ky), shoulder, meta, qual,
-                   axis, wrist)
+                   axis, wrist, circle)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ReachModel:
@@ -708,6 +757,14 @@ def bundled_reach_model(robot=None) -> ReachModel:
                          f"axes or limits differ): refit it with python "
                          f"assets/robots/panda/make_reach_model.py or ReachModel.fit")
     return model
+
+
+def _unit(value: Any, name: str) -> Array:
+    """A unit 3-vector from a file (ValueError naming ``name`` otherwise)."""
+    v = float_array(value, name, shape=(3,), finite=True)
+    if abs(np.linalg.norm(v) - 1.0) > 1e-9:
+        raise ValueError(f"{name} must be a unit vector, got {v.tolist()}")
+    return v
 
 
 def _check_tolerance(tolerance) -> tuple[float, float]:

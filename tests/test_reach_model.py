@@ -139,6 +139,15 @@ def test_model_file_round_trip_and_plain_files(ur3, tmp_path):
     bad.write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="missing key 'mixtures'"):
         ReachModel.load(bad)
+    for part, key, value, message in (
+            ("axis", "direction", [0.0, 0.0, 2.0], "axis.direction must be a unit vector"),
+            ("wrist_circle", "radius", -0.1, "wrist_circle.radius"),
+            ("wrist_circle", "centre", [0.0, float("nan"), 0.0], "wrist_circle.centre")):
+        doc = model.to_dict()
+        doc[part][key] = value
+        bad.write_text(json.dumps(doc))
+        with pytest.raises(ValueError, match=f"bad.json: {message}"):
+            ReachModel.load(bad)
 
 
 def test_fit_checks_and_cancels():
@@ -291,8 +300,41 @@ def test_wrist_features_against_forward_kinematics(ur3):
     rho = np.hypot(X[:, 0], X[:, 1])
     r_w = np.linalg.norm(W - model.shoulder, axis=1)
     rho_w = np.hypot(W[:, 0], W[:, 1])
-    np.testing.assert_allclose(F[:, 15:], np.column_stack(
+    np.testing.assert_allclose(F[:, 15:21], np.column_stack(
         [rho, rho ** 2, r_w, r_w ** 2, rho_w, rho_w ** 2]), atol=1e-9)
+
+
+def test_wrist_circle_features_against_forward_kinematics(ur3):
+    """The UR3's wrist circle: centred on the wrist point about the last axis, through the
+    origin of wrist_2_link at every configuration; its nearest and farthest shoulder
+    distances against 3600 points placed on it with scipy's rotation about its axis."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import wrist_circle
+
+    arm, model = ur3
+    link = model.meta["link"]
+    centre, normal, radius = model.circle
+    np.testing.assert_allclose(centre, model.wrist, atol=1e-12)
+    for got, want in zip(wrist_circle(arm, link), model.circle, strict=True):
+        np.testing.assert_allclose(got, want)
+    rng = np.random.default_rng(6)
+    q = rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (30, arm.n_joints))
+    T = arm.fk_matrices(q, link)
+    X = np.column_stack([T[:, :3, 3], Q.from_matrix(T[:, :3, :3])])
+    hand = Rotation.from_quat(X[:, [4, 5, 6, 3]])
+    C, A = X[:, :3] + hand.apply(centre), hand.apply(normal)
+    elbow_side = arm.fk_matrices(q, "wrist_2_link")[:, :3, 3] - C
+    np.testing.assert_allclose(np.linalg.norm(elbow_side, axis=1), radius, atol=1e-9)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", elbow_side, A), 0.0, atol=1e-9)
+    F = model.features(X)
+    for i in range(len(X)):
+        start = np.cross(A[i], [1.0, 0.0, 0.0])
+        start = radius * start / np.linalg.norm(start)
+        turn = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * np.pi, 3600), A[i]))
+        d = np.linalg.norm(C[i] + turn.apply(start) - model.shoulder, axis=1)
+        np.testing.assert_allclose(F[i, 21:23], [d.min(), d.max()], atol=1e-5)
+        np.testing.assert_allclose(F[i, 23:], [d.min() ** 2, d.max() ** 2], atol=1e-5)
 
 
 def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
@@ -300,18 +342,19 @@ def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 22
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 26
     doc["version"] = 2
-    del doc["axis"], doc["wrist"]
+    del doc["axis"], doc["wrist"], doc["wrist_circle"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:15] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:15]
     (tmp_path / "v2.json").write_text(json.dumps(doc))
     old = ReachModel.load(tmp_path / "v2.json")
     X = np.column_stack([np.full((20, 3), 0.2), haar_quaternions(20, np.random.default_rng(0))])
-    assert old.n_features == 15 and old.axis is None and old.wrist is None
+    assert old.n_features == 15 and old.axis is None and old.wrist is None \
+        and old.circle is None
     np.testing.assert_allclose(old.score(X), model.features(X)[:, :15] @ old.coef[:15] + 0.5)
     again = old.to_dict()
-    assert again["version"] == 2 and "wrist" not in again
+    assert again["version"] == 2 and "wrist" not in again and "wrist_circle" not in again
     assert again["calibration"] == doc["calibration"]
     doc["version"] = 3   # fifteen coefficients and no wrist are not a version 3 model
     (tmp_path / "bad.json").write_text(json.dumps(doc))
@@ -329,9 +372,9 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 22
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 26
     doc["version"] = 1
-    del doc["axis"], doc["wrist"]
+    del doc["axis"], doc["wrist"], doc["wrist_circle"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:4] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:4]
     (tmp_path / "v1.json").write_text(json.dumps(doc))
