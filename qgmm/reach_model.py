@@ -33,9 +33,8 @@ distribution it will be asked about:
    last joint turns the second-last joint's point on, :func:`wrist_circle`).
    They carry what bounds an arm without a spherical wrist (a UR): its wrist
    point, not its hand, has a reach shell, and it cannot come near the base
-   axis. The
-   shoulder point lies on the first joint's axis (:func:`shoulder_point`), so
-   the distances do not depend on the base angle.
+   axis. The shoulder point lies on the first joint's axis
+   (:func:`shoulder_point`), so no distance depends on the base angle.
 3. **Calibration**: isotonic regression (pool-adjacent-violators) of the
    labels on the logistic score, on candidates the mixtures were not fitted to;
    its quality (accuracy, false-positive rate, ROC-AUC, expected calibration
@@ -49,10 +48,11 @@ than the two-mixture classifier.
 Model files: JSON, format ``qgmm-reach-model`` version 3 (version 1 and 2 files,
 with the first four or fifteen features only, are still read), holding the three
 mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the shoulder point, the
-first joint's axis, the wrist point and the wrist circle of the features, the robot's name and a
-SHA-256 of its kinematics (joints, origins, axes, limits), the link, the TCP,
-the tolerance, the calibration and its measured quality. ``qgmm.load`` still
-reads plain model files; :func:`load_reach_model` reads either kind.
+first joint's axis, the wrist point and the wrist circle of the features, the
+robot's name and a SHA-256 of its kinematics (joints, origins, axes, limits),
+the link, the TCP, the tolerance, the calibration and its measured quality.
+``qgmm.load`` still reads plain model files; :func:`load_reach_model` reads
+either kind.
 """
 
 from __future__ import annotations
