@@ -390,3 +390,45 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="bad.json: .*calibration.coef"):
         ReachModel.load(tmp_path / "bad.json")
+
+
+def test_wrist_point_and_circle_of_the_panda_follow_its_last_axes():
+    """On the Panda (last two axes 88 mm apart, a TCP 0.21 m beyond the wrist), at random
+    configurations: the wrist point the hand pose places lies on the last joint's axis, at
+    the foot of the common perpendicular to the second-last's; that joint's point nearest the
+    third-last's axis lies on the wrist circle (joint axes from the URDF by FK)."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import wrist_circle, wrist_point
+
+    arm = reach_robots.robot("panda")
+    link = arm.default_link
+    joints = {j.child: j for j in arm.urdf.robot.joints}
+    names = [f"panda_link{i}" for i in (5, 6, 7)]
+    wrist, (centre, normal, radius) = wrist_point(arm, link), wrist_circle(arm, link)
+    rng = np.random.default_rng(8)
+    for q in rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (10, arm.n_joints)):
+        lines = []
+        for name in names:
+            j = joints[name]
+            W = arm.fk_matrices(q, j.parent) @ np.asarray(j.origin)
+            lines.append((W[:3, 3], W[:3, :3] @ np.asarray(j.axis)))
+        (p5, a5), (p6, a6), (p7, a7) = lines
+        T = arm.fk_matrices(q, link)
+        hand = Rotation.from_matrix(T[:3, :3])
+        w = T[:3, 3] + hand.apply(wrist)
+        off = w - p7
+        np.testing.assert_allclose(off - (off @ a7) * a7, 0.0, atol=1e-9)   # on the last axis
+        # the 6th axis is perpendicular to the 7th, so its points all project onto the 7th
+        # at one point: the wrist point, nearest to the 6th axis
+        assert abs(a6 @ a7) < 1e-9
+        np.testing.assert_allclose((p6 - w) @ a7, 0.0, atol=1e-9)
+        # the second-last axis's point nearest the third-last's: the Panda's 5th and 6th
+        # axes cross, at the origin of link 6's joint
+        off = p6 - p5
+        np.testing.assert_allclose(off - (off @ a5) * a5, 0.0, atol=1e-9)
+        c, n = T[:3, 3] + hand.apply(centre), hand.apply(normal)
+        d = p6 - c
+        np.testing.assert_allclose(d @ n, 0.0, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(d), radius, atol=1e-9)
+    assert radius == pytest.approx(0.088, abs=1e-9)
