@@ -33,7 +33,10 @@ distribution it will be asked about:
    last joint turns the second-last joint's point on, :func:`wrist_circle`).
    They carry what bounds an arm without a spherical wrist (a UR): its wrist
    point, not its hand, has a reach shell, and it cannot come near the base
-   axis. The shoulder point lies on the first joint's axis
+   axis; two hinges, the wrist point's axis radius below the smallest one among
+   the FK poses and its shoulder distance beyond the largest one (zero inside),
+   mark where that bound lies (on a UR the smallest axis radius is the
+   shoulder offset). The shoulder point lies on the first joint's axis
    (:func:`shoulder_point`), so no distance depends on the base angle.
 3. **Calibration**: isotonic regression (pool-adjacent-violators) of the
    labels on the logistic score, on candidates the mixtures were not fitted to;
@@ -48,7 +51,7 @@ than the two-mixture classifier.
 Model files: JSON, format ``qgmm-reach-model`` version 3 (version 1 and 2 files,
 with the first four or fifteen features only, are still read), holding the three
 mixtures as ``qgmm-model`` documents (:mod:`qgmm.io`), the shoulder point, the
-first joint's axis, the wrist point and the wrist circle of the features, the
+first joint's axis, the wrist point, circle and range of the features, the
 robot's name and a SHA-256 of its kinematics (joints, origins, axes, limits),
 the link, the TCP, the tolerance, the calibration and its measured quality.
 ``qgmm.load`` still reads plain model files; :func:`load_reach_model` reads
@@ -90,7 +93,8 @@ FEATURES = ("log ratio", "fk log-density", "shoulder distance", "shoulder distan
             "wrist distance", "wrist distance squared", "wrist axis radius",
             "wrist axis radius squared", "wrist circle near distance",
             "wrist circle far distance", "wrist circle near distance squared",
-            "wrist circle far distance squared")
+            "wrist circle far distance squared", "wrist axis radius below the fk minimum",
+            "wrist distance beyond the fk maximum")
 FEATURES_V1 = FEATURES[:4]
 FEATURES_V2 = FEATURES[:15]
 #: Feature names by file version.
@@ -366,8 +370,10 @@ class ReachModel:
     and unit direction (3,), root frame), ``wrist`` (the wrist point in the hand frame,
     (3,)), ``circle`` (the wrist circle in the hand frame: centre (3,), unit axis (3,),
     radius), ``meta`` (robot name, kinematics hash, link, tcp, tolerance, sizes) and
-    ``quality`` (held-out measures of :func:`quality`). ``axis``, ``wrist`` and ``circle``
-    are ``None`` for a model read from a version 1 or 2 file (its features do not use them).
+    ``quality`` (held-out measures of :func:`quality`), ``wrist_range`` (the smallest axis
+    radius and the largest shoulder distance of the wrist point among the FK poses, metres).
+    ``axis``, ``wrist``, ``circle`` and ``wrist_range`` are ``None`` for a model read from a
+    version 1 or 2 file (its features do not use them).
     """
 
     space = SPACE
@@ -376,7 +382,8 @@ class ReachModel:
                  shoulder: ArrayLike, meta: dict[str, Any], quality: dict[str, float],
                  axis: tuple[ArrayLike, ArrayLike] | None = None,
                  wrist: ArrayLike | None = None,
-                 circle: tuple[ArrayLike, ArrayLike, float] | None = None) -> None:
+                 circle: tuple[ArrayLike, ArrayLike, float] | None = None,
+                 wrist_range: tuple[float, float] | None = None) -> None:
         self.positive, self.negative, self.fk = positive, negative, fk
         self.axis = None if axis is None else (np.asarray(axis[0], dtype=np.float64),
                                                np.asarray(axis[1], dtype=np.float64))
@@ -384,6 +391,8 @@ class ReachModel:
         self.circle = None if circle is None else (np.asarray(circle[0], dtype=np.float64),
                                                    np.asarray(circle[1], dtype=np.float64),
                                                    float(circle[2]))
+        self.wrist_range = None if wrist_range is None else (float(wrist_range[0]),
+                                                             float(wrist_range[1]))
         self.coef = np.asarray(coef, dtype=np.float64)
         self.knots = (np.asarray(knots[0], dtype=np.float64),
                       np.asarray(knots[1], dtype=np.float64))
@@ -482,6 +491,7 @@ class ReachModel:
         model = cls(positive, negative, fk_model, np.zeros(len(FEATURES) + 1),
                     (np.zeros(2), np.zeros(2)), shoulder, {}, {}, base_axis(robot, link),
                     wrist_point(robot, link, tcp), wrist_circle(robot, link, tcp))
+        model.wrist_range = model.wrist_extent(FK)
         model.coef = logistic_fit(model.features(Xf), yf.astype(np.float64))
         model.knots = isotonic_fit(model.score(C[cal_i]), y[cal_i])
         p_test = model.probability_ambient(C[test_i])
@@ -516,7 +526,8 @@ class ReachModel:
         spherical wrist can reach is bounded in ``r_w``, and near the base axis in
         ``rho_w``); last, the nearest and farthest distances ``n``, ``f`` of the wrist circle
         (centre ``p + R centre``, axis ``R axis``) from the shoulder, ``n^2`` and ``f^2``: the
-        range of shoulder distances the arm up to the last three joints has to reach."""
+        range of shoulder distances the arm up to the last three joints has to reach; and the
+        hinges ``max(0, rho_min - rho_w)`` and ``max(0, r_w - r_max)`` of ``wrist_range``."""
         ratio = self.positive.score_samples(X) - self.negative.score_samples(X)
         base = np.maximum(self.fk.score_samples(X), LOG_FLOOR)
         d = X[:, :3] - self.shoulder
@@ -529,14 +540,11 @@ class ReachModel:
         F = [ratio, base, r, r * r, v, v * r[:, None], v * v, u[:, 2], u[:, 2] * r]
         if self.n_features == len(FEATURES_V2):
             return np.column_stack(F)
-        if self.axis is None or self.wrist is None or self.circle is None:
-            raise ValueError("a reach model with the wrist features needs its axis, wrist "
-                             "and circle")
+        if self.axis is None or self.circle is None or self.wrist_range is None:
+            raise ValueError("a reach model with the wrist features needs its axis, wrist, "
+                             "circle and wrist range")
         rho = axis_radius(X[:, :3], self.axis)
-        W = X[:, :3] + R @ self.wrist
-        dw = W - self.shoulder
-        r_w = np.sqrt(np.einsum("ij,ij->i", dw, dw))
-        rho_w = axis_radius(W, self.axis)
+        r_w, rho_w = self._wrist_geometry(X, R)
         centre, normal, radius = self.circle
         e = self.shoulder - (X[:, :3] + R @ centre)
         along = np.einsum("ij,ij->i", e, R @ normal)
@@ -544,7 +552,24 @@ class ReachModel:
         near = np.hypot(along, across - radius)
         far = np.hypot(along, across + radius)
         return np.column_stack(F + [rho, rho * rho, r_w, r_w * r_w, rho_w, rho_w * rho_w,
-                                    near, far, near * near, far * far])
+                                    near, far, near * near, far * far,
+                                    np.maximum(self.wrist_range[0] - rho_w, 0.0),
+                                    np.maximum(r_w - self.wrist_range[1], 0.0)])
+
+    def _wrist_geometry(self, X: Array, R: Array) -> tuple[Array, Array]:
+        """Shoulder distances and axis radii ``(N,)`` of the wrist points of ambient poses
+        ``X (N, 7)`` with rotation matrices ``R (N, 3, 3)``."""
+        if self.axis is None or self.wrist is None:
+            raise ValueError("a reach model with the wrist features needs its axis and wrist")
+        W = X[:, :3] + R @ self.wrist
+        dw = W - self.shoulder
+        return np.sqrt(np.einsum("ij,ij->i", dw, dw)), axis_radius(W, self.axis)
+
+    def wrist_extent(self, X: Array) -> tuple[float, float]:
+        """``(smallest axis radius, largest shoulder distance)`` of the wrist points of poses
+        ``X (N, 7)`` (the FK poses at fitting: the ``wrist_range`` of the hinge features)."""
+        r_w, rho_w = self._wrist_geometry(X, quat.to_matrix(X[:, 3:]))
+        return float(rho_w.min()), float(r_w.max())
 
     def score(self, X: Array) -> Array:
         """``(N,)`` the logistic score (log-odds before calibration) of ambient poses."""
@@ -629,13 +654,15 @@ class ReachModel:
                        if len(names) == self.n_features)
         extra: dict[str, Any] = {}
         if version >= 3 and self.axis is not None and self.wrist is not None \
-                and self.circle is not None:
+                and self.circle is not None and self.wrist_range is not None:
             extra = {"axis": {"point": self.axis[0].tolist(),
                               "direction": self.axis[1].tolist()},
                      "wrist": self.wrist.tolist(),
                      "wrist_circle": {"centre": self.circle[0].tolist(),
                                       "axis": self.circle[1].tolist(),
-                                      "radius": self.circle[2]}}
+                                      "radius": self.circle[2]},
+                     "wrist_range": {"axis_radius_min": self.wrist_range[0],
+                                     "distance_max": self.wrist_range[1]}}
         return {"format": FORMAT, "version": version, "meta": self.meta, **extra,
                 "quality": self.quality, "shoulder": self.shoulder.tolist(),
                 "calibration": {"features": list(FEATURES[:self.n_features]),
@@ -664,7 +691,7 @@ class ReachModel:
             raise fail(f"reach model version {version!r} is not supported "
                        f"(this qgmm reads versions 1 to {VERSION})")
         names = VERSION_FEATURES[version]
-        axis = wrist = circle = None
+        axis = wrist = circle = wrist_range = None
         try:
             mix = doc["mixtures"]
             models = [model_from_dict(mix[k], f"{source} mixtures.{k}")
@@ -682,6 +709,11 @@ class ReachModel:
                 circle = (float_array(c["centre"], "wrist_circle.centre", shape=(3,),
                                       finite=True), _unit(c["axis"], "wrist_circle.axis"),
                           check_number(c["radius"], "wrist_circle.radius", 0, MAX_ABS_VALUE))
+                e = doc["wrist_range"]
+                wrist_range = (check_number(e["axis_radius_min"], "wrist_range.axis_radius_min",
+                                            0, MAX_ABS_VALUE),
+                               check_number(e["distance_max"], "wrist_range.distance_max", 0,
+                                            MAX_ABS_VALUE))
             kx = float_array(cal["knots_x"], "calibration.knots_x", shape=(None,), finite=True)
             ky = float_array(cal["knots_y"], "calibration.knots_y", shape=(kx.size,),
                              finite=True)
@@ -704,7 +736,7 @@ class ReachModel:
             except ValueError as exc:
                 raise fail(f"meta.tcp: {exc}") from None
         return cls(models[0], models[1], models[2], coef, (kx, ky), shoulder, meta, qual,
-                   axis, wrist, circle)
+                   axis, wrist, circle, wrist_range)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ReachModel:

@@ -142,7 +142,8 @@ def test_model_file_round_trip_and_plain_files(ur3, tmp_path):
     for part, key, value, message in (
             ("axis", "direction", [0.0, 0.0, 2.0], "axis.direction must be a unit vector"),
             ("wrist_circle", "radius", -0.1, "wrist_circle.radius"),
-            ("wrist_circle", "centre", [0.0, float("nan"), 0.0], "wrist_circle.centre")):
+            ("wrist_circle", "centre", [0.0, float("nan"), 0.0], "wrist_circle.centre"),
+            ("wrist_range", "distance_max", "far", "wrist_range.distance_max")):
         doc = model.to_dict()
         doc[part][key] = value
         bad.write_text(json.dumps(doc))
@@ -334,7 +335,29 @@ def test_wrist_circle_features_against_forward_kinematics(ur3):
         turn = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * np.pi, 3600), A[i]))
         d = np.linalg.norm(C[i] + turn.apply(start) - model.shoulder, axis=1)
         np.testing.assert_allclose(F[i, 21:23], [d.min(), d.max()], atol=1e-5)
-        np.testing.assert_allclose(F[i, 23:], [d.min() ** 2, d.max() ** 2], atol=1e-5)
+        np.testing.assert_allclose(F[i, 23:25], [d.min() ** 2, d.max() ** 2], atol=1e-5)
+
+
+def test_wrist_range_hinges_and_the_ur_shoulder_offset(ur3):
+    """The wrist point of a UR stays at least its shoulder offset d4 from the base axis (the
+    offsets along its parallel shoulder, elbow and wrist_1 axes: of the shoulder_lift, elbow
+    and wrist_2 joints): the smallest axis radius
+    among the fitted FK poses is d4 (to the sampling), and the hinge features are zero inside
+    the stored range and grow linearly outside it."""
+    arm, model = ur3
+    joints = {j.name: j for j in arm.urdf.robot.joints}
+    d4 = sum(np.asarray(joints[n].origin)[1, 3]
+             for n in ("shoulder_lift_joint", "elbow_joint", "wrist_2_joint"))
+    rho_min, r_max = model.wrist_range
+    assert d4 - 1e-9 <= rho_min <= d4 + 0.005, (rho_min, d4)
+    assert model.meta["max_radius"] - 0.2 < r_max <= model.meta["max_radius"] + 1e-9
+    rng = np.random.default_rng(9)
+    X = np.column_stack([rng.uniform(-0.8, 0.8, (200, 3)), haar_quaternions(200, rng)])
+    F = model.features(X)
+    r_w, rho_w = F[:, 17], F[:, 19]
+    np.testing.assert_allclose(F[:, 25], np.where(rho_w < rho_min, rho_min - rho_w, 0.0))
+    np.testing.assert_allclose(F[:, 26], np.where(r_w > r_max, r_w - r_max, 0.0))
+    assert (F[:, 25] > 0).any() and (F[:, 26] > 0).any()
 
 
 def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
@@ -342,16 +365,16 @@ def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 26
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 28
     doc["version"] = 2
-    del doc["axis"], doc["wrist"], doc["wrist_circle"]
+    del doc["axis"], doc["wrist"], doc["wrist_circle"], doc["wrist_range"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:15] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:15]
     (tmp_path / "v2.json").write_text(json.dumps(doc))
     old = ReachModel.load(tmp_path / "v2.json")
     X = np.column_stack([np.full((20, 3), 0.2), haar_quaternions(20, np.random.default_rng(0))])
     assert old.n_features == 15 and old.axis is None and old.wrist is None \
-        and old.circle is None
+        and old.circle is None and old.wrist_range is None
     np.testing.assert_allclose(old.score(X), model.features(X)[:, :15] @ old.coef[:15] + 0.5)
     again = old.to_dict()
     assert again["version"] == 2 and "wrist" not in again and "wrist_circle" not in again
@@ -372,9 +395,9 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 26
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 28
     doc["version"] = 1
-    del doc["axis"], doc["wrist"], doc["wrist_circle"]
+    del doc["axis"], doc["wrist"], doc["wrist_circle"], doc["wrist_range"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:4] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:4]
     (tmp_path / "v1.json").write_text(json.dumps(doc))
