@@ -510,7 +510,7 @@ class ReachModel:
     # ---------------------------------------------------------- queries
     @property
     def n_features(self) -> int:
-        """Features of the logistic stack: 21 (``FEATURES``), or 4 / 15 for a version 1 / 2
+        """Features of the logistic stack: 27 (``FEATURES``), or 4 / 15 for a version 1 / 2
         file."""
         return self.coef.size - 1
 

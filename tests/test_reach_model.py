@@ -341,9 +341,9 @@ def test_wrist_circle_features_against_forward_kinematics(ur3):
 def test_wrist_range_hinges_and_the_ur_shoulder_offset(ur3):
     """The wrist point of a UR stays at least its shoulder offset d4 from the base axis (the
     offsets along its parallel shoulder, elbow and wrist_1 axes: of the shoulder_lift, elbow
-    and wrist_2 joints): the smallest axis radius
-    among the fitted FK poses is d4 (to the sampling), and the hinge features are zero inside
-    the stored range and grow linearly outside it."""
+    and wrist_2 joints): the smallest axis radius among the fitted FK poses is d4 (to the
+    sampling), and the hinge features are zero inside the stored range and grow linearly
+    outside it."""
     arm, model = ur3
     joints = {j.name: j for j in arm.urdf.robot.joints}
     d4 = sum(np.asarray(joints[n].origin)[1, 3]
