@@ -139,6 +139,16 @@ def test_model_file_round_trip_and_plain_files(ur3, tmp_path):
     bad.write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="missing key 'mixtures'"):
         ReachModel.load(bad)
+    for part, key, value, message in (
+            ("axis", "direction", [0.0, 0.0, 2.0], "axis.direction must be a unit vector"),
+            ("wrist_circle", "radius", -0.1, "wrist_circle.radius"),
+            ("wrist_circle", "centre", [0.0, float("nan"), 0.0], "wrist_circle.centre"),
+            ("wrist_range", "distance_max", "far", "wrist_range.distance_max")):
+        doc = model.to_dict()
+        doc[part][key] = value
+        bad.write_text(json.dumps(doc))
+        with pytest.raises(ValueError, match=f"bad.json: {message}"):
+            ReachModel.load(bad)
 
 
 def test_fit_checks_and_cancels():
@@ -261,7 +271,123 @@ def test_direction_features_against_scipy(ur3):
     np.testing.assert_allclose(F[:, 4:7], v, atol=1e-12)
     np.testing.assert_allclose(F[:, 7:10], v * r[:, None], atol=1e-12)
     np.testing.assert_allclose(F[:, 10:13], v * v, atol=1e-12)
-    np.testing.assert_allclose(F[:, 13:], np.column_stack([u[:, 2], u[:, 2] * r]), atol=1e-12)
+    np.testing.assert_allclose(F[:, 13:15], np.column_stack([u[:, 2], u[:, 2] * r]),
+                               atol=1e-12)
+
+
+def test_wrist_features_against_forward_kinematics(ur3):
+    """The UR3's last two axes cross at the origin of its wrist_3_link: the wrist point that
+    the hand pose places (scipy's rotation of the stored offset) is that link's FK position;
+    the base axis is the vertical through the shoulder, so the axis radii are hypot(x, y)."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import base_axis, shoulder_point, wrist_point
+
+    arm, model = ur3
+    link = model.meta["link"]
+    np.testing.assert_allclose(model.axis[0][:2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(model.axis[1], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(model.shoulder[:2], 0.0, atol=1e-12)  # on the base axis
+    np.testing.assert_allclose(model.shoulder, shoulder_point(arm, link))
+    np.testing.assert_allclose(model.axis[0], base_axis(arm, link)[0])
+    rng = np.random.default_rng(5)
+    q = rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (40, arm.n_joints))
+    T = arm.fk_matrices(q, link)
+    X = np.column_stack([T[:, :3, 3], Q.from_matrix(T[:, :3, :3])])
+    W = X[:, :3] + Rotation.from_quat(X[:, [4, 5, 6, 3]]).apply(model.wrist)
+    np.testing.assert_allclose(W, arm.fk_matrices(q, "wrist_3_link")[:, :3, 3], atol=1e-9)
+    np.testing.assert_allclose(model.wrist, wrist_point(arm, link))
+    F = model.features(X)
+    rho = np.hypot(X[:, 0], X[:, 1])
+    r_w = np.linalg.norm(W - model.shoulder, axis=1)
+    rho_w = np.hypot(W[:, 0], W[:, 1])
+    np.testing.assert_allclose(F[:, 15:21], np.column_stack(
+        [rho, rho ** 2, r_w, r_w ** 2, rho_w, rho_w ** 2]), atol=1e-9)
+
+
+def test_wrist_circle_features_against_forward_kinematics(ur3):
+    """The UR3's wrist circle: centred on the wrist point about the last axis, through the
+    origin of wrist_2_link at every configuration; its nearest and farthest shoulder
+    distances against 3600 points placed on it with scipy's rotation about its axis."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import wrist_circle
+
+    arm, model = ur3
+    link = model.meta["link"]
+    centre, normal, radius = model.circle
+    np.testing.assert_allclose(centre, model.wrist, atol=1e-12)
+    for got, want in zip(wrist_circle(arm, link), model.circle, strict=True):
+        np.testing.assert_allclose(got, want)
+    rng = np.random.default_rng(6)
+    q = rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (30, arm.n_joints))
+    T = arm.fk_matrices(q, link)
+    X = np.column_stack([T[:, :3, 3], Q.from_matrix(T[:, :3, :3])])
+    hand = Rotation.from_quat(X[:, [4, 5, 6, 3]])
+    C, A = X[:, :3] + hand.apply(centre), hand.apply(normal)
+    elbow_side = arm.fk_matrices(q, "wrist_2_link")[:, :3, 3] - C
+    np.testing.assert_allclose(np.linalg.norm(elbow_side, axis=1), radius, atol=1e-9)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", elbow_side, A), 0.0, atol=1e-9)
+    F = model.features(X)
+    for i in range(len(X)):
+        start = np.cross(A[i], [1.0, 0.0, 0.0])
+        start = radius * start / np.linalg.norm(start)
+        turn = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * np.pi, 3600), A[i]))
+        d = np.linalg.norm(C[i] + turn.apply(start) - model.shoulder, axis=1)
+        np.testing.assert_allclose(F[i, 21:23], [d.min(), d.max()], atol=1e-5)
+        np.testing.assert_allclose(F[i, 23:25], [d.min() ** 2, d.max() ** 2], atol=1e-5)
+
+
+def test_wrist_range_hinges_and_the_ur_shoulder_offset(ur3):
+    """The wrist point of a UR stays at least its shoulder offset d4 from the base axis (the
+    offsets along its parallel shoulder, elbow and wrist_1 axes: of the shoulder_lift, elbow
+    and wrist_2 joints): the smallest axis radius among the fitted FK poses is d4 (to the
+    sampling), and the hinge features are zero inside the stored range and grow linearly
+    outside it."""
+    arm, model = ur3
+    joints = {j.name: j for j in arm.urdf.robot.joints}
+    d4 = sum(np.asarray(joints[n].origin)[1, 3]
+             for n in ("shoulder_lift_joint", "elbow_joint", "wrist_2_joint"))
+    rho_min, r_max = model.wrist_range
+    assert d4 - 1e-9 <= rho_min <= d4 + 0.005, (rho_min, d4)
+    assert model.meta["max_radius"] - 0.2 < r_max <= model.meta["max_radius"] + 1e-9
+    rng = np.random.default_rng(9)
+    X = np.column_stack([rng.uniform(-0.8, 0.8, (200, 3)), haar_quaternions(200, rng)])
+    F = model.features(X)
+    r_w, rho_w = F[:, 17], F[:, 19]
+    np.testing.assert_allclose(F[:, 25], np.where(rho_w < rho_min, rho_min - rho_w, 0.0))
+    np.testing.assert_allclose(F[:, 26], np.where(r_w > r_max, r_w - r_max, 0.0))
+    assert (F[:, 25] > 0).any() and (F[:, 26] > 0).any()
+
+
+def test_version_2_files_with_fifteen_features_still_load(ur3, tmp_path):
+    import json
+
+    _, model = ur3
+    doc = model.to_dict()
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 28
+    doc["version"] = 2
+    del doc["axis"], doc["wrist"], doc["wrist_circle"], doc["wrist_range"]
+    doc["calibration"]["coef"] = doc["calibration"]["coef"][:15] + [0.5]
+    doc["calibration"]["features"] = doc["calibration"]["features"][:15]
+    (tmp_path / "v2.json").write_text(json.dumps(doc))
+    old = ReachModel.load(tmp_path / "v2.json")
+    X = np.column_stack([np.full((20, 3), 0.2), haar_quaternions(20, np.random.default_rng(0))])
+    assert old.n_features == 15 and old.axis is None and old.wrist is None \
+        and old.circle is None and old.wrist_range is None
+    np.testing.assert_allclose(old.score(X), model.features(X)[:, :15] @ old.coef[:15] + 0.5)
+    again = old.to_dict()
+    assert again["version"] == 2 and "wrist" not in again and "wrist_circle" not in again
+    assert again["calibration"] == doc["calibration"]
+    doc["version"] = 3   # fifteen coefficients and no wrist are not a version 3 model
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bad.json: .*calibration.coef"):
+        ReachModel.load(tmp_path / "bad.json")
+    doc["calibration"]["coef"] = model.to_dict()["calibration"]["coef"]
+    doc["calibration"]["features"] = model.to_dict()["calibration"]["features"]
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="bad.json: missing key 'axis'"):
+        ReachModel.load(tmp_path / "bad.json")
 
 
 def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
@@ -269,8 +395,9 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
 
     _, model = ur3
     doc = model.to_dict()
-    assert doc["version"] == 2 and len(doc["calibration"]["coef"]) == 16
+    assert doc["version"] == 3 and len(doc["calibration"]["coef"]) == 28
     doc["version"] = 1
+    del doc["axis"], doc["wrist"], doc["wrist_circle"], doc["wrist_range"]
     doc["calibration"]["coef"] = doc["calibration"]["coef"][:4] + [0.5]
     doc["calibration"]["features"] = doc["calibration"]["features"][:4]
     (tmp_path / "v1.json").write_text(json.dumps(doc))
@@ -286,3 +413,45 @@ def test_version_1_files_with_four_features_still_load(ur3, tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="bad.json: .*calibration.coef"):
         ReachModel.load(tmp_path / "bad.json")
+
+
+def test_wrist_point_and_circle_of_the_panda_follow_its_last_axes():
+    """On the Panda (last two axes 88 mm apart, a TCP 0.21 m beyond the wrist), at random
+    configurations: the wrist point the hand pose places lies on the last joint's axis, at
+    the foot of the common perpendicular to the second-last's; that joint's point nearest the
+    third-last's axis lies on the wrist circle (joint axes from the URDF by FK)."""
+    from scipy.spatial.transform import Rotation
+
+    from qgmm.reach_model import wrist_circle, wrist_point
+
+    arm = reach_robots.robot("panda")
+    link = arm.default_link
+    joints = {j.child: j for j in arm.urdf.robot.joints}
+    names = [f"panda_link{i}" for i in (5, 6, 7)]
+    wrist, (centre, normal, radius) = wrist_point(arm, link), wrist_circle(arm, link)
+    rng = np.random.default_rng(8)
+    for q in rng.uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (10, arm.n_joints)):
+        lines = []
+        for name in names:
+            j = joints[name]
+            W = arm.fk_matrices(q, j.parent) @ np.asarray(j.origin)
+            lines.append((W[:3, 3], W[:3, :3] @ np.asarray(j.axis)))
+        (p5, a5), (p6, a6), (p7, a7) = lines
+        T = arm.fk_matrices(q, link)
+        hand = Rotation.from_matrix(T[:3, :3])
+        w = T[:3, 3] + hand.apply(wrist)
+        off = w - p7
+        np.testing.assert_allclose(off - (off @ a7) * a7, 0.0, atol=1e-9)   # on the last axis
+        # the 6th axis is perpendicular to the 7th, so its points all project onto the 7th
+        # at one point: the wrist point, nearest to the 6th axis
+        assert abs(a6 @ a7) < 1e-9
+        np.testing.assert_allclose((p6 - w) @ a7, 0.0, atol=1e-9)
+        # the second-last axis's point nearest the third-last's: the Panda's 5th and 6th
+        # axes cross, at the origin of link 6's joint
+        off = p6 - p5
+        np.testing.assert_allclose(off - (off @ a5) * a5, 0.0, atol=1e-9)
+        c, n = T[:3, 3] + hand.apply(centre), hand.apply(normal)
+        d = p6 - c
+        np.testing.assert_allclose(d @ n, 0.0, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(d), radius, atol=1e-9)
+    assert radius == pytest.approx(0.088, abs=1e-9)
